@@ -1,4 +1,4 @@
-"""Success rate and mean episode length of MAHGAC, MAAC and HGAT-PPO on the four MPE tasks.
+"""Success rate and mean episode length of MAHGAC, MAAC, HGAT-PPO and MLP-PPO on the four MPE tasks.
 
 Two tables, as in the MAHGAC paper:
 
@@ -28,8 +28,11 @@ or resumed with ``--resume``) and ``<out>.md`` (the tables).
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
+import multiprocessing
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -48,7 +51,8 @@ from sb3_graphmarl.mahgac.maac import MAAC
 from sb3_graphmarl.mahgac.mahgac import MAHGAC
 
 TASKS = ("cooperative_navigation", "linear_formation", "polygon_formation", "confronting_pursuit")
-ALGOS = ("mahgac", "maac", "hgat_ppo")
+ALGOS = ("mahgac", "maac", "hgat_ppo", "mlp_ppo")
+PPO_ALGOS = ("hgat_ppo", "mlp_ppo")
 SCALE_SIZES = (3, 5, 10, 15)
 
 
@@ -72,31 +76,56 @@ def soft_ac_kwargs(quick: bool) -> dict[str, Any]:
 
 
 def ppo_kwargs(quick: bool) -> dict[str, Any]:
-    """MAPPO-style settings (one minibatch per epoch, 10 epochs, lr 5e-4, clip 0.2, entropy 0.01)."""
+    """PPO settings sized for a CPU budget of about 1e5 team steps (not MAPPO's 20M-step profile of the zoo
+    files, which makes only one update per 3,200 team steps): 50-step rollouts, four minibatches per
+    rollout, 5 epochs, lr 1e-3, gamma 0.95, no entropy bonus. HGAT-PPO and MLP-PPO share them.
+    """
     return {
         "n_steps": 50,
-        "n_epochs": 5 if quick else 10,
-        "learning_rate": 5e-4,
+        "n_epochs": 2 if quick else 5,
+        "learning_rate": 1e-3,
         "clip_range": 0.2,
-        "ent_coef": 0.01,
-        "vf_coef": 1.0,
-        "max_grad_norm": 10.0,
-        "gamma": 0.99,
+        "ent_coef": 0.0,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+        "gamma": 0.95,
         "gae_lambda": 0.95,
     }
+
+
+#: Network sizes of the PPO rows: an HGAT extractor (actor on the entity graph, critic on the global view)
+#: or MLPs on the classic flat MPE observation plus a one-hot agent id.
+HGAT_PPO_POLICY_KWARGS = {
+    "features_extractor_kwargs": {"hidden_dim": 32, "n_heads": 2},
+    "net_arch": {"pi": [64], "vf": [64]},
+}
+MLP_PPO_POLICY_KWARGS = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
+
+
+def make_eval_env(algo: str, task: str, env_kwargs: dict[str, Any], n_envs: int, seed: int) -> VecEnv:
+    """The training (or test) VecEnv of ``algo``: the shared layout for PPO, the joint one otherwise."""
+    if algo == "hgat_ppo":
+        return make_shared_vec_env(task, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, global_view=True)
+    if algo == "mlp_ppo":
+        return make_shared_vec_env(
+            task, n_envs=n_envs, seed=seed, env_kwargs={**env_kwargs, "graph_obs": False}, dict_obs=False
+        )
+    return make_joint_vec_env(task, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
 
 
 def build(
     algo: str, task: str, n_agents: int, n_envs: int, seed: int, quick: bool, device: str
 ) -> tuple[BaseAlgorithm, int]:
     """:return: the model and how many of its timesteps make one team step"""
-    env_kwargs = {"N": n_agents, "n_max": n_agents}
-    if algo == "hgat_ppo":
-        env = make_shared_vec_env(task, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, global_view=True)
+    env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, n_envs, seed)
+    if algo in PPO_ALGOS:
         kwargs = ppo_kwargs(quick)
-        kwargs["batch_size"] = kwargs["n_steps"] * n_envs * n_agents
-        return PPO(HGATPolicy, env, seed=seed, device=device, verbose=0, **kwargs), n_agents
-    env = make_joint_vec_env(task, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
+        kwargs["batch_size"] = kwargs["n_steps"] * n_envs * n_agents // 4
+        policy, policy_kwargs = (
+            (HGATPolicy, HGAT_PPO_POLICY_KWARGS) if algo == "hgat_ppo" else ("MlpPolicy", MLP_PPO_POLICY_KWARGS)
+        )
+        model = PPO(policy, env, seed=seed, device=device, verbose=0, policy_kwargs=policy_kwargs, **kwargs)
+        return model, n_agents
     cls, policy = (MAHGAC, "HGATPolicy") if algo == "mahgac" else (MAAC, "AttentionPolicy")
     return cls(policy, env, seed=seed, device=device, verbose=0, **soft_ac_kwargs(quick)), 1
 
@@ -117,7 +146,7 @@ def evaluate(
     """
     n_teams = env.num_envs // slots_per_team
     per_team = math.ceil(n_episodes / n_teams)
-    results: list[list[tuple[bool, int]]] = [[] for _ in range(n_teams)]
+    results: list[list[tuple[bool, int, float]]] = [[] for _ in range(n_teams)]
     obs = env.reset()
     while any(len(team) < per_team for team in results):
         actions, _ = model.predict(obs, deterministic=deterministic)
@@ -127,37 +156,35 @@ def evaluate(
                 continue
             team = results[slot // slots_per_team]
             if len(team) < per_team:
-                team.append((bool(infos[slot].get("is_success", False)), int(infos[slot]["episode"]["l"])))
+                episode = infos[slot]["episode"]
+                team.append((bool(infos[slot].get("is_success", False)), int(episode["l"]), float(episode["r"])))
     episodes = [episode for team in results for episode in team]
-    success = np.array([s for s, _ in episodes])
-    lengths = np.array([length if s else episode_limit for s, length in episodes])
+    success = np.array([s for s, _, _ in episodes])
+    lengths = np.array([length if s else episode_limit for s, length, _ in episodes])
     return {
         "success_rate": float(success.mean()),
         "mean_episode_length": float(lengths.mean()),
         "mean_successful_episode_length": float(lengths[success].mean()) if success.any() else float("nan"),
+        "mean_team_return": float(np.mean([r for _, _, r in episodes])),
         "eval_episodes": len(episodes),
     }
 
 
-def run_one(algo: str, task: str, n_agents: int, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[str, Any]:
+    """Train one ``(algo, task, N, seed)`` run and test it on fresh worlds."""
+    algo, task, n_agents, seed = job
     th.set_num_threads(args.threads)
     model, timesteps_per_team_step = build(algo, task, n_agents, args.n_envs, seed, args.quick, args.device)
     start = time.perf_counter()
     model.learn(args.timesteps * timesteps_per_team_step)
     train_seconds = time.perf_counter() - start
-    env_kwargs = {"N": n_agents, "n_max": n_agents}
-    if algo == "hgat_ppo":
-        eval_env = make_shared_vec_env(
-            task, n_envs=10, seed=10_000 + seed, env_kwargs=env_kwargs, global_view=True
-        )
-    else:
-        eval_env = make_joint_vec_env(task, n_envs=10, seed=10_000 + seed, env_kwargs=env_kwargs)
+    eval_env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, 10, 10_000 + seed)
     episode_limit = int(eval_env.get_attr("episode_limit")[0])
     metrics = evaluate(
         model,
         eval_env,
         args.eval_episodes,
-        n_agents if algo == "hgat_ppo" else 1,
+        n_agents if algo in PPO_ALGOS else 1,
         episode_limit,
         not args.stochastic_eval,
     )
@@ -170,46 +197,95 @@ def run_one(algo: str, task: str, n_agents: int, seed: int, args: argparse.Names
         seed=seed,
         timesteps=args.timesteps,
         train_seconds=train_seconds,
+        device=args.device,
         **metrics,
     )
 
 
-def summarise(rows: Sequence[dict[str, Any]], key: str) -> str:
-    """Mean ± std over seeds of ``key``, for each (task, N, algo) cell."""
+#: Reported metrics: row key, table title, scale factor for display.
+METRICS = (
+    ("success_rate", "Success rate S (%)", 100.0),
+    ("mean_episode_length", "Mean episode length MEL, all test episodes (failures count as the limit)", 1.0),
+    ("mean_successful_episode_length", "Mean episode length of the successful episodes only (MEL_s)", 1.0),
+    ("mean_team_return", "Mean team return per test episode", 1.0),
+)
+
+
+def cell_statistics(rows: Sequence[dict[str, Any]], key: str) -> tuple[float, float, int]:
+    """Mean, std and count over seeds of ``key`` (NaN entries left out)."""
     values = [row[key] for row in rows if not math.isnan(row[key])]
     if not values:
-        return "–"
-    scale = 100.0 if key == "success_rate" else 1.0
-    return f"{scale * np.mean(values):.1f} ± {scale * np.std(values):.1f}"
+        return math.nan, math.nan, 0
+    return float(np.mean(values)), float(np.std(values)), len(values)
 
 
-def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
+def group_cells(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, int, str], list[dict[str, Any]]]:
     cells: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
     for row in rows:
         cells.setdefault((row["task"], row["N"], row["algo"]), []).append(row)
-    lines = [
-        "Success rate S (%), mean episode length MEL over all test episodes (failures = limit) and over",
-        "successful ones (MEL_s), mean ± std over seeds.",
-        "",
-    ]
-    header = "| task | N | " + " | ".join(f"{a} S | {a} MEL | {a} MEL_s" for a in algos) + " |"
-    lines += [header, "|" + "---|" * (2 + 3 * len(algos))]
-    for task, n_agents in sorted({(t, n) for t, n, _ in cells}, key=lambda c: (TASKS.index(c[0]), c[1])):
-        parts = []
-        for algo in algos:
-            group = cells.get((task, n_agents, algo), [])
-            parts += [
-                summarise(group, k) if group else "–"
-                for k in ("success_rate", "mean_episode_length", "mean_successful_episode_length")
-            ]
-        lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
+    return cells
+
+
+def table_rows(rows: Sequence[dict[str, Any]]) -> list[tuple[str, int]]:
+    """The ``(task, N)`` rows of the tables, in task order then team size."""
+    return sorted({(row["task"], row["N"]) for row in rows}, key=lambda c: (TASKS.index(c[0]), c[1]))
+
+
+def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
+    """One table per metric: a row per (task, N), a column per algorithm, mean ± std over seeds."""
+    cells = group_cells(rows)
+    lines: list[str] = []
+    for key, title, scale in METRICS:
+        lines += [f"**{title}**, mean ± std over seeds", "", "| task | N | " + " | ".join(algos) + " |"]
+        lines.append("|" + "---|" * (2 + len(algos)))
+        for task, n_agents in table_rows(rows):
+            parts = []
+            for algo in algos:
+                mean, std, count = cell_statistics(cells.get((task, n_agents, algo), []), key)
+                parts.append("–" if count == 0 else f"{scale * mean:.1f} ± {scale * std:.1f}")
+            lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
+        lines.append("")
     seeds = sorted({row["seed"] for row in rows})
     timesteps = sorted({row["timesteps"] for row in rows})
+    minutes = {
+        algo: np.median([row["train_seconds"] for row in rows if row["algo"] == algo and row["N"] == 3]) / 60
+        for algo in algos
+        if any(row["algo"] == algo and row["N"] == 3 for row in rows)
+    }
     lines += [
-        "",
-        f"seeds {seeds}, team steps per run {timesteps}, device {rows[0].get('device', 'cpu') if rows else '-'}",
+        f"Seeds {seeds}; team steps per run {timesteps}; device {rows[0]['device'] if rows else '-'}; "
+        f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds.",
+        "Median training minutes per run at N = 3: "
+        + ", ".join(f"{algo} {value:.1f}" for algo, value in minutes.items()),
     ]
     return "\n".join(lines) + "\n"
+
+
+def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> None:
+    """Grouped bars (mean ± std over seeds) of success rate, episode length and return per (task, N)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells, labels = group_cells(rows), table_rows(rows)
+    shown = [m for m in METRICS if m[0] != "mean_successful_episode_length"]
+    fig, axes = plt.subplots(len(shown), 1, figsize=(max(6.0, 1.6 * len(labels) * len(algos) / 3), 8))
+    width = 0.8 / len(algos)
+    x = np.arange(len(labels))
+    for ax, (key, title, scale) in zip(axes, shown):
+        for k, algo in enumerate(algos):
+            stats = [cell_statistics(cells.get((task, n, algo), []), key) for task, n in labels]
+            means = [scale * m if c else 0.0 for m, _, c in stats]
+            stds = [scale * s if c else 0.0 for _, s, c in stats]
+            ax.bar(x + (k - (len(algos) - 1) / 2) * width, means, width, yerr=stds, capsize=2, label=algo)
+        ax.set_title(title.split(",")[0], fontsize=9)
+        ax.set_xticks(x, [f"{task.replace('_', ' ')}\nN={n}" for task, n in labels], fontsize=7)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=len(algos))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -233,7 +309,8 @@ def main() -> None:
         "--stochastic-eval", action="store_true", help="sample actions at test time instead of argmax"
     )
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads per run")
+    parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (give each a core)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/mahgac"))
     parser.add_argument("--resume", action="store_true", help="skip runs already in <out>.json")
     args = parser.parse_args()
@@ -269,21 +346,30 @@ def main() -> None:
         json.loads(json_path.read_text()) if args.resume and json_path.exists() else []
     )
     done = {(r["algo"], r["task"], r["N"], r["seed"]) for r in rows if r["timesteps"] == args.timesteps}
-    for algo, task, n_agents, seed in jobs:
-        if (algo, task, n_agents, seed) in done:
-            continue
-        row = run_one(algo, task, n_agents, seed, args)
-        row["device"] = args.device
-        rows.append(row)
-        print(
-            f"{algo:9s} {task:24s} N={n_agents:2d} seed={seed}  S={100 * row['success_rate']:5.1f}%  "
-            f"MEL={row['mean_episode_length']:5.1f}  train {row['train_seconds']:7.1f}s",
-            flush=True,
-        )
-        json_path.write_text(json.dumps(rows, indent=1))
-    md_path.write_text(markdown(rows, args.algos))
+    todo = [job for job in jobs if job not in done]
+    context = multiprocessing.get_context("spawn")  # fresh interpreters: no torch state crosses a fork
+    with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+        futures = [pool.submit(run_one, job, args) for job in todo]
+        for future in concurrent.futures.as_completed(futures):
+            row = future.result()
+            rows.append(row)
+            print(
+                f"{row['algo']:9s} {row['task']:24s} N={row['N']:2d} seed={row['seed']}  "
+                f"S={100 * row['success_rate']:5.1f}%  MEL={row['mean_episode_length']:5.1f}  "
+                f"R={row['mean_team_return']:7.2f}  train {row['train_seconds']:7.1f}s",
+                flush=True,
+            )
+            write_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
+    algos = [algo for algo in ALGOS if any(row["algo"] == algo for row in rows)]
+    write_atomically(md_path, markdown(rows, algos))
+    plot(rows, algos, args.out.with_suffix(".png"))
     print(md_path.read_text())
 
+
+def write_atomically(path: Path, text: str) -> None:
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
 
 if __name__ == "__main__":
     main()
