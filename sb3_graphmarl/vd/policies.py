@@ -44,8 +44,11 @@ class GraphPolicyState(NamedTuple):
 
 
 def one_hot_or_zero(indices: th.Tensor, n_classes: int) -> th.Tensor:
-    """One-hot encode ``indices``; index -1 encodes as all zeros (no previous action)."""
-    return F.one_hot(indices + 1, n_classes + 1)[..., 1:].float()
+    """One-hot encode ``indices``; index -1 encodes as all zeros (no previous action).
+
+    A comparison rather than ``F.one_hot``, which validates its input with a costly min/max per call.
+    """
+    return (indices.unsqueeze(-1) == th.arange(n_classes, device=indices.device)).float()
 
 
 def masked_argmax(q_values: th.Tensor, action_mask: th.Tensor) -> th.Tensor:
@@ -413,8 +416,9 @@ class GraphPolicy(BasePolicy):
         :param state: the state before this step (already reset where an episode starts)
         :return: ``(n_envs, N, A)`` Q-values and the state after this step (``last_action`` not yet set)
         """
-        obs = th.as_tensor(np.asarray(observation["obs"], dtype=np.float32), device=self.device)[:, None]
-        last_action = th.as_tensor(state.last_action, device=self.device)[:, None]
+        device = self.device  # a property that walks the parameters: read it once
+        obs = th.as_tensor(np.asarray(observation["obs"], dtype=np.float32), device=device)[:, None]
+        last_action = th.as_tensor(state.last_action, device=device)[:, None]
         base = self.q_net.base_inputs(obs, last_action)
         features = self.q_net.coordination_features(obs, base).cpu().numpy()
         feature_history = np.concatenate([state.feature_history[:, 1:], features], axis=1)
@@ -423,9 +427,9 @@ class GraphPolicy(BasePolicy):
         )
         q_values, hidden = self.q_net.step(
             base,
-            th.as_tensor(feature_history, device=self.device),
-            th.as_tensor(alive_history, device=self.device),
-            th.as_tensor(state.hidden, device=self.device),
+            th.as_tensor(feature_history, device=device),
+            th.as_tensor(alive_history, device=device),
+            th.as_tensor(state.hidden, device=device),
         )
         next_state = GraphPolicyState(hidden.cpu().numpy(), state.last_action, feature_history, alive_history)
         return q_values, next_state
