@@ -23,6 +23,8 @@ from sb3_graphmarl.mahgac.policies import (
     MAACPolicy,
     MAHGACPolicy,
     NodeWiseHGAT,
+    others_visible,
+    state_action_nodes,
 )
 from sb3_graphmarl.nn.hgat import HGAT
 
@@ -163,7 +165,7 @@ def test_critic_targets_use_the_target_networks_and_the_soft_target(graph_env):
 
 @pytest.mark.parametrize("policy_gradient", ["sampled", "expected"])
 def test_actor_loss_matches_a_hand_computation(graph_env, policy_gradient):
-    model = small_model(MAHGAC, graph_env, policy_gradient=policy_gradient)
+    model = small_model(MAHGAC, graph_env, policy_gradient=policy_gradient, policy_logit_reg=0.0)
     obs = model.policy.prepare_observations(to_tensors(graph_env.reset()))
     alpha = th.tensor(0.2)
     th.manual_seed(3)
@@ -185,6 +187,54 @@ def test_actor_loss_matches_a_hand_computation(graph_env, policy_gradient):
     loss.backward()
     assert all(p.grad is None for p in model.critic.parameters())
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.actor.parameters())
+
+
+def test_actor_logit_penalty_covers_the_available_actions_only(graph_env):
+    plain = small_model(MAHGAC, graph_env, policy_logit_reg=0.0)
+    penalised = small_model(MAHGAC, graph_env, policy_logit_reg=0.5)
+    penalised.policy.load_state_dict(plain.policy.state_dict())
+    obs = plain.policy.prepare_observations(to_tensors(graph_env.reset()))
+    obs["action_mask"][:, 0, 1:] = False  # agent 0 may only wait
+    alpha = th.tensor(0.1)
+    th.manual_seed(3)
+    base, _ = plain.actor_loss(obs, alpha)
+    th.manual_seed(3)
+    loss, _ = penalised.actor_loss(obs, alpha)
+    with th.no_grad():
+        raw = plain.actor.raw_logits(obs)
+    th.testing.assert_close(loss.detach(), base.detach() + 0.5 * raw[obs["action_mask"]].square().mean())
+
+
+def test_attention_critic_logit_penalty_matches_a_hand_computation():
+    th.manual_seed(0)
+    critic = AttentionCritic(obs_dim=4, n_actions=3, hidden_dim=8, n_heads=2)
+    alive = th.ones(5, 3, dtype=th.bool)
+    alive[1, 2] = False
+    obs = {"obs": th.randn(5, 3, 4), "alive": alive}
+    actions = th.randint(0, 3, (5, 3))
+    q_values, penalty = critic(obs, actions, return_logit_penalty=True)
+    th.testing.assert_close(q_values, critic(obs, actions))
+    with th.no_grad():
+        query = critic.selector(critic.state_encoder(obs["obs"])).view(5, 3, 2, 4)
+        key = critic.key(critic.state_action_encoder(state_action_nodes(obs["obs"], actions, alive, 3)))
+        logits = th.einsum("bihk,bjhk->bhij", query, key.view(5, 3, 2, 4)) / 2.0
+        visible = others_visible(alive)
+        by_hand = sum(logits[:, head][visible].square().mean() for head in range(2))
+    th.testing.assert_close(penalty.detach(), by_hand)
+
+
+def test_hgat_critic_logit_penalty_reaches_both_attention_levels(graph_env):
+    model = small_model(MAHGAC, graph_env)
+    obs = model.policy.prepare_observations(to_tensors(graph_env.reset()))
+    actions = th.zeros(obs["alive"].shape, dtype=th.long)
+    q_values, penalty = model.critic(obs, actions, return_logit_penalty=True)
+    th.testing.assert_close(q_values, model.critic(obs, actions))
+    assert penalty.item() > 0
+    penalty.backward()
+    hgat = model.critic.hgat
+    for parameter in (hgat.agent_query.weight, hgat.agent_key, hgat.group_query.weight, hgat.group_key.weight):
+        assert parameter.grad is not None and parameter.grad.abs().sum() > 0
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.critic.q_head.parameters())
 
 
 def masked_toy_env():
@@ -326,6 +376,8 @@ def test_bad_input_raises_clear_errors(graph_env):
         MAHGAC("HGATPolicy", graph_env, policy_gradient="reinforce")
     with pytest.raises(ValueError, match="ent_coef"):
         MAHGAC("HGATPolicy", graph_env, ent_coef="learned")
+    with pytest.raises(ValueError, match="attention_logit_reg must be non-negative"):
+        MAHGAC("HGATPolicy", graph_env, attention_logit_reg=-1.0)
     with pytest.raises(ValueError, match="Policy AttentionPolicy unknown"):
         MAHGAC("AttentionPolicy", graph_env)
     # One slot per agent (Discrete actions) is not the joint layout.

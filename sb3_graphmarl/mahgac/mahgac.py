@@ -39,7 +39,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from sb3_graphmarl.common.joint_layout import prepare_joint_env
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer, JointReplayBufferSamples
-from sb3_graphmarl.mahgac.policies import MAHGACPolicy, MultiAgentSoftACPolicy
+from sb3_graphmarl.mahgac.policies import MAHGACPolicy, MultiAgentSoftACPolicy, mask_logits
 
 SelfMAHGAC = TypeVar("SelfMAHGAC", bound="MAHGAC")
 
@@ -85,7 +85,9 @@ class MAHGAC(OffPolicyAlgorithm):
     Defaults follow MAAC's published training script (the paper gives no MAHGAC hyperparameters): Adam
     ``1e-3`` for actor and critic, ``tau=0.001``, ``gamma=0.99``, batch 1024, 4 gradient steps every 100
     steps, ``alpha = 1 / reward_scale = 0.01`` on rewards divided by their standard deviation, critic
-    weight decay ``1e-3`` (policy kwarg), gradient norms clipped at ``10 N`` (critic) and 0.5 (actor).
+    weight decay ``1e-3`` (policy kwarg), gradient norms clipped at ``10 N`` (critic) and 0.5 (actor),
+    and MAAC's two magnitude penalties of ``1e-3``: on the critic's squared attention logits (summed over
+    heads; both HGAT levels for MAHGAC) and on the actor's squared logits.
     ``train_freq`` counts steps of the VecEnv (``n_envs`` team steps each): MAAC's 100 steps over 12
     parallel teams is ``train_freq=8`` with ``n_envs=12``.
 
@@ -109,6 +111,8 @@ class MAHGAC(OffPolicyAlgorithm):
         normalisation, without the shift)
     :param critic_max_grad_norm: gradient-norm clip of the critic, per agent (multiplied by ``N``)
     :param actor_max_grad_norm: gradient-norm clip of the actor
+    :param attention_logit_reg: weight of the critic's attention-logit penalty (0 disables it)
+    :param policy_logit_reg: weight of the mean squared actor logit over the available actions
     :param replay_buffer_class: replay buffer class (default :class:`JointReplayBuffer`)
     :param replay_buffer_kwargs: its kwargs
     :param policy_kwargs: kwargs of the policy
@@ -143,6 +147,8 @@ class MAHGAC(OffPolicyAlgorithm):
         reward_scaling: bool = True,
         critic_max_grad_norm: float = 10.0,
         actor_max_grad_norm: float = 0.5,
+        attention_logit_reg: float = 1e-3,
+        policy_logit_reg: float = 1e-3,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -162,6 +168,9 @@ class MAHGAC(OffPolicyAlgorithm):
                 )
         elif ent_coef < 0:
             raise ValueError(f"ent_coef must be non-negative, got {ent_coef}")
+        for name, value in (("attention_logit_reg", attention_logit_reg), ("policy_logit_reg", policy_logit_reg)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be non-negative, got {value}")
         if isinstance(target_entropy, str) and target_entropy != "auto":
             raise ValueError(f"target_entropy must be a float or 'auto', got {target_entropy!r}")
         env = prepare_joint_env(env, seed, learner="MAHGAC and MAAC")
@@ -196,6 +205,8 @@ class MAHGAC(OffPolicyAlgorithm):
         self.reward_scaling = reward_scaling
         self.critic_max_grad_norm = critic_max_grad_norm
         self.actor_max_grad_norm = actor_max_grad_norm
+        self.attention_logit_reg = attention_logit_reg
+        self.policy_logit_reg = policy_logit_reg
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef_optimizer: th.optim.Adam | None = None
         if _init_setup_model:
@@ -295,7 +306,8 @@ class MAHGAC(OffPolicyAlgorithm):
         :param ent_coef: temperature
         :return: the loss (averaged over live agents) and ``(B, N)`` policy entropies
         """
-        logits = self.policy.action_logits(obs)
+        raw_logits = self.actor.raw_logits(obs)
+        logits = mask_logits(raw_logits, obs["action_mask"])
         log_probs = F.log_softmax(logits, dim=-1)
         probs = log_probs.exp()
         entropy = -(probs * log_probs).sum(dim=-1)
@@ -311,7 +323,11 @@ class MAHGAC(OffPolicyAlgorithm):
             baseline = (probs.detach() * q_values).sum(dim=-1)
             advantage = q_taken - baseline
             per_agent = chosen_log_prob * (ent_coef * chosen_log_prob - advantage).detach()
-        return masked_mean(per_agent, alive), entropy
+        loss = masked_mean(per_agent, alive)
+        if self.policy_logit_reg > 0:
+            available = (obs["action_mask"] & obs["alive"].unsqueeze(-1)).float()
+            loss = loss + self.policy_logit_reg * masked_mean(raw_logits.square(), available)
+        return loss, entropy
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
@@ -321,6 +337,7 @@ class MAHGAC(OffPolicyAlgorithm):
         self._update_learning_rate(optimizers)
 
         critic_losses, actor_losses, entropies, ent_coefs, ent_coef_losses = [], [], [], [], []
+        attention_penalties: list[float] = []
         n_agents = self.policy.n_agents
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
@@ -330,8 +347,13 @@ class MAHGAC(OffPolicyAlgorithm):
             ent_coefs.append(ent_coef.item())
 
             targets = self.critic_targets(data, ent_coef)
-            q_values = self.critic(obs, data.actions).gather(-1, data.actions.unsqueeze(-1)).squeeze(-1)
-            critic_loss = masked_mean((q_values - targets) ** 2, alive)
+            if self.attention_logit_reg > 0:
+                q_values, penalty = self.critic(obs, data.actions, return_logit_penalty=True)
+            else:  # critics without attention need not support the penalty
+                q_values, penalty = self.critic(obs, data.actions), th.zeros((), device=self.device)
+            q_values = q_values.gather(-1, data.actions.unsqueeze(-1)).squeeze(-1)
+            critic_loss = masked_mean((q_values - targets) ** 2, alive) + self.attention_logit_reg * penalty
+            attention_penalties.append(penalty.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.critic_max_grad_norm * n_agents)
@@ -364,6 +386,7 @@ class MAHGAC(OffPolicyAlgorithm):
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
         self.logger.record("train/entropy", float(np.mean(entropies)))
+        self.logger.record("train/attention_logit_penalty", float(np.mean(attention_penalties)))
         self.logger.record("train/ent_coef", float(np.mean(ent_coefs)))
         if ent_coef_losses:
             self.logger.record("train/ent_coef_loss", float(np.mean(ent_coef_losses)))

@@ -77,6 +77,17 @@ def mask_logits(logits: th.Tensor, action_mask: th.Tensor) -> th.Tensor:
     return logits.masked_fill(~action_mask, MASKED_LOGIT)
 
 
+def logit_penalty(logits: th.Tensor, mask: th.Tensor, n_heads: int) -> th.Tensor:
+    """MAAC's attention regulariser: the mean squared logit over the attended entries, summed over heads.
+
+    :param logits: attention logits with a head axis
+    :param mask: bool, broadcastable to ``logits``, True where an entry takes part in the softmax
+    :param n_heads: heads (the mask is the same for every head, so the sum is ``n_heads`` times the mean)
+    """
+    mask = mask.expand_as(logits)
+    return n_heads * (logits.square() * mask).sum() / mask.sum().clamp(min=1)
+
+
 def grouped_encode(encoder: GroupedLinear, x: th.Tensor, group: th.Tensor) -> th.Tensor:
     """Apply each node's group map of ``encoder``; ``x`` may be narrower than ``encoder.in_features``
     (its missing columns count as zeros), so inputs of different widths share one encoder without padding.
@@ -121,7 +132,8 @@ class NodeWiseHGAT(nn.Module):
         private: th.Tensor | None = None,
         private_group: th.Tensor | None = None,
         private_mask: th.Tensor | None = None,
-    ) -> th.Tensor:
+        return_logit_penalty: bool = False,
+    ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
         """:param ego: ``(B, N, F_e)`` features of each query agent (group ``self``)
         :param shared: ``(B, M, F_s)`` shared node features
         :param shared_group: ``(B, M)`` their group ids (non-self)
@@ -129,7 +141,8 @@ class NodeWiseHGAT(nn.Module):
         :param private: ``(B, N, K, F_p)`` private node features of each query, or None
         :param private_group: ``(B, N, K)`` their group ids
         :param private_mask: ``(B, N, K)`` bool, True for real private nodes
-        :return: ``(B, N, hgat.output_dim)``
+        :param return_logit_penalty: also return :func:`logit_penalty` of both attention levels
+        :return: ``(B, N, hgat.output_dim)`` (and the penalty)
         """
         hgat = self.hgat
         batch, n_queries = ego.shape[:2]
@@ -188,8 +201,15 @@ class NodeWiseHGAT(nn.Module):
         )
         context = hgat.group_out(context)
         if hgat.norm is None:
-            return th.cat([ego_embedding, context], dim=-1)
-        return hgat.norm(ego_embedding + context)
+            features = th.cat([ego_embedding, context], dim=-1)
+        else:
+            features = hgat.norm(ego_embedding + context)
+        if not return_logit_penalty:
+            return features
+        penalty = logit_penalty(logits, membership.unsqueeze(3), n_heads) + logit_penalty(
+            group_logits, non_empty.unsqueeze(2), n_heads
+        )
+        return features, penalty
 
 
 def state_action_nodes(obs: th.Tensor, actions: th.Tensor, alive: th.Tensor, n_actions: int) -> th.Tensor:
@@ -260,10 +280,13 @@ class HGATCritic(nn.Module):
             *create_mlp(self.hgat.output_dim, n_actions, net_arch or [hidden_dim], activation_fn)
         )
 
-    def forward(self, obs: dict[str, th.Tensor], actions: th.Tensor) -> th.Tensor:
+    def forward(
+        self, obs: dict[str, th.Tensor], actions: th.Tensor, return_logit_penalty: bool = False
+    ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
         """:param obs: prepared joint observations (see :meth:`MultiAgentSoftACPolicy.prepare_observations`)
         :param actions: ``(B, N)`` joint actions
-        :return: ``(B, N, A)`` values of each agent's actions given the others' ``actions``
+        :param return_logit_penalty: also return :func:`logit_penalty` of the attention logits (both levels)
+        :return: ``(B, N, A)`` values of each agent's actions given the others' ``actions`` (and the penalty)
         """
         alive = obs["alive"]
         nodes = state_action_nodes(obs["obs"], actions, alive, self.n_actions)
@@ -279,10 +302,20 @@ class HGATCritic(nn.Module):
                 group[:, :, used],
                 keep[:, :, used],
             )
-        features = self.node_wise(
-            obs["obs"], nodes, node_group, others_visible(alive), private, private_group, private_mask
+        output = self.node_wise(
+            obs["obs"],
+            nodes,
+            node_group,
+            others_visible(alive),
+            private,
+            private_group,
+            private_mask,
+            return_logit_penalty=return_logit_penalty,
         )
-        return self.q_head(features)
+        if not return_logit_penalty:
+            return self.q_head(output)
+        features, penalty = output
+        return self.q_head(features), penalty
 
 
 class AttentionCritic(nn.Module):
@@ -324,10 +357,13 @@ class AttentionCritic(nn.Module):
         batch, n_agents = x.shape[:2]
         return x.view(batch, n_agents, self.n_heads, self.head_dim).transpose(1, 2)  # (B, H, N, d_k)
 
-    def forward(self, obs: dict[str, th.Tensor], actions: th.Tensor) -> th.Tensor:
+    def forward(
+        self, obs: dict[str, th.Tensor], actions: th.Tensor, return_logit_penalty: bool = False
+    ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
         """:param obs: prepared joint observations
         :param actions: ``(B, N)`` joint actions
-        :return: ``(B, N, A)`` values of each agent's actions given the others' ``actions``
+        :param return_logit_penalty: also return :func:`logit_penalty` of the attention logits
+        :return: ``(B, N, A)`` values of each agent's actions given the others' ``actions`` (and the penalty)
         """
         alive = obs["alive"]
         states = self.state_encoder(obs["obs"])
@@ -338,9 +374,13 @@ class AttentionCritic(nn.Module):
             self._heads(self.value(embeddings)),
         )
         logits = query @ key.transpose(-1, -2) / math.sqrt(self.head_dim)  # (B, H, N, N)
-        weights = masked_softmax(logits, others_visible(alive).unsqueeze(1))
+        visible = others_visible(alive).unsqueeze(1)
+        weights = masked_softmax(logits, visible)
         context = (weights @ value).transpose(1, 2).flatten(2)  # (B, N, d)
-        return self.q_head(th.cat([states, context], dim=-1))
+        q_values = self.q_head(th.cat([states, context], dim=-1))
+        if not return_logit_penalty:
+            return q_values
+        return q_values, logit_penalty(logits, visible, self.n_heads)
 
 
 class SharedActor(nn.Module):
@@ -369,15 +409,20 @@ class SharedActor(nn.Module):
             *create_mlp(features_extractor.features_dim, n_actions, net_arch, activation_fn)
         )
 
-    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+    def raw_logits(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """:param obs: prepared joint observations (agent axis 1)
-        :return: ``(B, N, A)`` masked logits
+        :return: ``(B, N, A)`` logits before the action mask
         """
         batch, n_agents = obs["obs"].shape[:2]
         # Agents become batch rows: the extractor sees one agent's observation per row (float, as SB3 feeds it).
         agent_obs = {key: obs[key].flatten(0, 1).float() for key in self.observation_keys}
-        logits = self.head(self.features_extractor(agent_obs)).view(batch, n_agents, -1)
-        return mask_logits(logits, obs["action_mask"])
+        return self.head(self.features_extractor(agent_obs)).view(batch, n_agents, -1)
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """:param obs: prepared joint observations (agent axis 1)
+        :return: ``(B, N, A)`` masked logits
+        """
+        return mask_logits(self.raw_logits(obs), obs["action_mask"])
 
 
 class MultiAgentSoftACPolicy(BasePolicy):
@@ -452,7 +497,9 @@ class MultiAgentSoftACPolicy(BasePolicy):
         return self.features_extractor_class(self.agent_observation_space(), **self.features_extractor_kwargs)
 
     def make_critic(self) -> nn.Module:
-        """:return: a centralised critic mapping ``(prepared obs, (B, N) actions)`` to ``(B, N, A)`` values"""
+        """:return: a centralised critic mapping ``(prepared obs, (B, N) actions)`` to ``(B, N, A)`` values;
+        with ``return_logit_penalty=True`` it also returns its attention-logit penalty (needed when the
+        trainer's ``attention_logit_reg`` is positive)"""
         raise NotImplementedError
 
     def _build(self, lr_schedule: Schedule) -> None:
