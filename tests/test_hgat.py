@@ -335,8 +335,12 @@ def test_flat_layout_split_equals_entity_graph():
     mask = entities.abs().sum(-1) > 0
     mask[:, 0] = True
     group = th.tensor([0] + [3] * n_enemies + [1] * (n_allies - 1)).expand(3, -1)
+    assert flat_extractor.hgat.groups == (0, 1, 3)  # the layout's groups only
     graph_extractor = HGATExtractor(
-        graph_space(entities.shape[1], width, with_extras=False), hidden_dim=16, n_heads=2
+        graph_space(entities.shape[1], width, with_extras=False),
+        hidden_dim=16,
+        n_heads=2,
+        groups=("self", "teammates", "opponents"),
     )
     graph_extractor.load_state_dict(flat_extractor.state_dict())
 
@@ -413,3 +417,46 @@ def test_global_state_extractor():
     assert extractor(as_observation(*make_scene([0, 1, 2, 3]))).shape == (4, 24)
     with pytest.raises(KeyError, match="'state'"):
         GlobalStateExtractor(graph_space(4), keys=("global", "state"))
+
+
+def test_restricting_groups_keeps_the_output_of_the_groups_kept():
+    full = HGAT(ENTITY_DIM, hidden_dim=16, n_heads=2)
+    pruned = HGAT(ENTITY_DIM, hidden_dim=16, n_heads=2, groups=(0, 1, 2))
+    assert full.other_groups == (1, 2, 3, 4) and pruned.other_groups == (1, 2)
+    kept = [0, 1]  # rows of groups 1 and 2 in the full model's per-group parameters
+    state = {}
+    for name, value in full.state_dict().items():
+        if name in ("agent_key", "agent_value", "agent_out_weight", "agent_out_bias"):
+            value = value[kept]
+        elif name == "agent_query.weight":
+            value = value.view(4, 16, 16)[kept].reshape(-1, 16)
+        state[name] = value
+    pruned.load_state_dict(state)
+    entities, mask, group = make_scene([0, 1, 1, 2, 2, 2])
+    th.testing.assert_close(pruned(entities, mask, group), full(entities, mask, group))
+    assert sum(p.numel() for p in pruned.parameters()) < sum(p.numel() for p in full.parameters())
+
+
+def test_extractor_reads_the_groups_off_fixed_bounds():
+    import graphmarl_envs.mpe  # noqa: F401  (registers the batched MPE tasks)
+
+    from sb3_graphmarl.common.vec_env import make_shared_vec_env
+
+    for task, expected in (("cooperative_navigation", (0, 1, 2)), ("confronting_pursuit", (0, 1, 3, 4))):
+        space = make_shared_vec_env(task, n_envs=1, env_kwargs={"N": 3}).observation_space
+        assert HGATExtractor(space, hidden_dim=16, n_heads=2).hgat.groups == expected
+    # Loose bounds: any group may occur.
+    assert HGATExtractor(graph_space(6), hidden_dim=16, n_heads=2).hgat.other_groups == (1, 2, 3, 4)
+
+
+def test_an_entity_of_a_group_left_out_is_refused():
+    extractor = HGATExtractor(graph_space(6), hidden_dim=16, n_heads=2, groups=("self", "teammates"))
+    entities, mask, group = make_scene([0, 1, 1, 2, 2, 2])
+    with pytest.raises(ValueError, match=r"built for the groups \['self', 'teammates'\] only"):
+        extractor(as_observation(entities, mask, group))
+    with pytest.raises(ValueError, match="not among the group_names"):
+        HGATExtractor(graph_space(6), groups=("self", "walls"))
+    with pytest.raises(ValueError, match="at least one group besides the self group"):
+        HGAT(ENTITY_DIM, groups=(0,))
+    with pytest.raises(ValueError, match=r"group ids in \[0, 5\)"):
+        HGAT(ENTITY_DIM, groups=(0, 7))

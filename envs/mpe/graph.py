@@ -99,7 +99,8 @@ class EntityLayout:
         return {
             "entities": spaces.Box(-np.inf, np.inf, shape + (N_ENTITY_FEATURES,), dtype=np.float32),
             "entity_mask": spaces.Box(0, 1, shape, dtype=np.int8),
-            "entity_group": spaces.Box(0, N_GROUPS - 1, shape, dtype=np.int64),
+            # Each slot's group is fixed by the layout: the bounds say which groups a task has.
+            "entity_group": spaces.Box(self.group[0], self.group[0], dtype=np.int64),
         }
 
     def features(

@@ -25,6 +25,14 @@ from sb3_graphmarl.nn.hgat import (
 LayoutSpec = FlatEntityLayout | Sequence[tuple[str, int, int] | EntityBlock]
 
 
+def fixed_group_ids(group_space: gym.Space) -> tuple[int, ...] | None:
+    """The group ids an ``entity_group`` space allows when its bounds fix every slot's group
+    (``Box`` with ``low == high``), else None (any group may occur)."""
+    if isinstance(group_space, spaces.Box) and np.array_equal(group_space.low, group_space.high):
+        return tuple(sorted({int(g) for g in np.unique(group_space.low)} | {0}))
+    return None
+
+
 class HGATExtractor(BaseFeaturesExtractor):
     """Hierarchical graph attention features of the ego agent (see :mod:`sb3_graphmarl.nn.hgat`).
 
@@ -52,6 +60,10 @@ class HGATExtractor(BaseFeaturesExtractor):
     :param group_key: ``Dict`` key of the entity group ids
     :param check_inputs: check every batch for out-of-range group ids and a misplaced ego agent
         (costs a device synchronisation per forward pass)
+    :param groups: names of the groups that can occur; the HGAT gets attention parameters for these only.
+        ``None``: read them off the observation — the groups of ``flat_layout``, or of an ``entity_group``
+        ``Box`` whose bounds fix each slot's group (``low == high``, as in our MPE tasks); otherwise all
+        of ``group_names``
     """
 
     def __init__(
@@ -68,6 +80,7 @@ class HGATExtractor(BaseFeaturesExtractor):
         mask_key: str = "entity_mask",
         group_key: str = "entity_group",
         check_inputs: bool = True,
+        groups: Sequence[str] | None = None,
     ) -> None:
         group_names = tuple(group_names)
         self.group_names = group_names
@@ -89,6 +102,19 @@ class HGATExtractor(BaseFeaturesExtractor):
         else:
             layout = None
             entity_dim = self._check_graph_space(observation_space, len(group_names))
+        if groups is not None:
+            unknown = [name for name in groups if name not in group_names]
+            if unknown:
+                raise ValueError(f"groups {unknown} are not among the group_names {group_names}")
+            group_ids: tuple[int, ...] | None = tuple(group_names.index(name) for name in groups)
+        else:
+            group_ids = (
+                tuple(sorted(set(layout.entity_groups)))
+                if layout is not None
+                else fixed_group_ids(observation_space[self.group_key])  # type: ignore[index]
+            )
+            if group_ids is not None and len(group_ids) < 2:
+                group_ids = None  # an ego-only observation: keep HGAT's usual (all-empty) groups
         hgat = HGAT(
             entity_dim,
             n_groups=len(group_names),
@@ -96,6 +122,7 @@ class HGATExtractor(BaseFeaturesExtractor):
             n_heads=n_heads,
             combine=combine,
             activation_fn=activation_fn,
+            groups=group_ids,
         )
         super().__init__(observation_space, features_dim=hgat.output_dim)
         self.hgat = hgat
@@ -207,7 +234,7 @@ class HGATExtractor(BaseFeaturesExtractor):
     def forward(self, observations: th.Tensor | dict[str, th.Tensor]) -> th.Tensor:
         entities, mask, group = self.entity_graph(observations)
         if self.check_inputs:
-            check_entity_graph(mask, group, len(self.group_names), 0, self.group_names)
+            check_entity_graph(mask, group, len(self.group_names), 0, self.group_names, self.hgat.groups)
         features, attention = self.hgat(entities, mask, group, return_attention=True)
         self.last_attention = attention.detach()
         return features

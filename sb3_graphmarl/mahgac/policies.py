@@ -18,6 +18,7 @@ the counterfactual baseline ``sum_a' pi(a'|o_i) Q_i(o, (a', a_-i))``.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 import math
 from typing import Any
 
@@ -31,7 +32,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_graphmarl.common.extractors import GlobalStateExtractor, HGATExtractor
+from sb3_graphmarl.common.extractors import GlobalStateExtractor, HGATExtractor, fixed_group_ids
 from sb3_graphmarl.common.joint_layout import check_joint_spaces as check_joint_layout
 from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear, masked_softmax
 
@@ -249,6 +250,9 @@ class HGATCritic(nn.Module):
     :param combine: HGAT output, ``"concat"`` or ``"residual"``
     :param activation_fn: non-linearity
     :param net_arch: hidden layers of the Q head
+    :param entity_groups: group ids the entity graph can hold (default: all); with the teammate group
+        they are the HGAT's groups (see :class:`~sb3_graphmarl.nn.hgat.HGAT`). Without an entity graph
+        the only group is the teammates'.
     """
 
     def __init__(
@@ -263,6 +267,7 @@ class HGATCritic(nn.Module):
         combine: str = "concat",
         activation_fn: type[nn.Module] = nn.LeakyReLU,
         net_arch: list[int] | None = None,
+        entity_groups: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         if not 0 < teammate_group < n_groups:
@@ -272,9 +277,20 @@ class HGATCritic(nn.Module):
         self.n_actions = n_actions
         self.teammate_group = teammate_group
         width = max(obs_dim + n_actions, entity_dim or 0)
+        if entity_dim is None:
+            groups: Sequence[int] = (0, teammate_group)
+        else:
+            groups = range(n_groups) if entity_groups is None else (*entity_groups, 0, teammate_group)
         self.hgat = HGAT(
-            width, n_groups, hidden_dim, n_heads, self_group=0, combine=combine, activation_fn=activation_fn
-        )  # type: ignore[arg-type]
+            width,
+            n_groups,
+            hidden_dim,
+            n_heads,
+            self_group=0,
+            combine=combine,  # type: ignore[arg-type]
+            activation_fn=activation_fn,
+            groups=groups,
+        )
         self.node_wise = NodeWiseHGAT(self.hgat)
         self.q_head = nn.Sequential(
             *create_mlp(self.hgat.output_dim, n_actions, net_arch or [hidden_dim], activation_fn)
@@ -619,6 +635,7 @@ class MAHGACPolicy(MultiAgentSoftACPolicy):
         kwargs: dict[str, Any] = {"activation_fn": self.activation_fn}
         if self.has_entity_graph:
             kwargs["entity_dim"] = self.observation_space["entities"].shape[-1]  # type: ignore[index]
+            kwargs["entity_groups"] = fixed_group_ids(self.observation_space["entity_group"])  # type: ignore[index]
         kwargs.update(self.critic_kwargs)
         return HGATCritic(self.obs_dim, self.n_actions, **kwargs)
 

@@ -115,6 +115,9 @@ class HGAT(nn.Module):
     :param combine: ``"concat"`` outputs ``[h_i || c_i]`` (size ``2d``), ``"residual"`` outputs
         ``LayerNorm(h_i + c_i)`` (size ``d``)
     :param activation_fn: non-linearity of the encoders and of the group embeddings
+    :param groups: the group ids that can occur (default: all ``n_groups``). Step 2 has parameters and
+        cost per non-self group, so leaving out the groups a task never has (navigation has no opponents
+        or obstacles) makes the network smaller and faster; entities of other groups get no attention.
     """
 
     def __init__(
@@ -126,6 +129,7 @@ class HGAT(nn.Module):
         self_group: int = 0,
         combine: Literal["concat", "residual"] = "concat",
         activation_fn: type[nn.Module] = nn.ReLU,
+        groups: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         if hidden_dim % n_heads != 0:
@@ -138,6 +142,11 @@ class HGAT(nn.Module):
             raise ValueError(f"self_group={self_group} is not a group id in [0, {n_groups})")
         if combine not in ("concat", "residual"):
             raise ValueError(f"combine must be 'concat' or 'residual', got {combine!r}")
+        groups = tuple(range(n_groups)) if groups is None else tuple(sorted({int(g) for g in groups}))
+        if any(not 0 <= g < n_groups for g in groups):
+            raise ValueError(f"groups {groups} must be group ids in [0, {n_groups})")
+        if not any(g != self_group for g in groups):
+            raise ValueError(f"groups {groups} must hold at least one group besides the self group {self_group}")
         self.entity_dim = entity_dim
         self.n_groups = n_groups
         self.hidden_dim = hidden_dim
@@ -146,7 +155,8 @@ class HGAT(nn.Module):
         self.self_group = self_group
         self.combine = combine
         self.output_dim = 2 * hidden_dim if combine == "concat" else hidden_dim
-        self.other_groups = tuple(g for g in range(n_groups) if g != self_group)
+        self.groups = tuple(sorted(set(groups) | {self_group}))
+        self.other_groups = tuple(g for g in self.groups if g != self_group)
         self.register_buffer(
             "_other_group_ids", th.tensor(self.other_groups, dtype=th.long), persistent=False
         )
@@ -242,20 +252,23 @@ def check_entity_graph(
     n_groups: int,
     self_group: int = 0,
     group_names: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
 ) -> None:
     """Raise a ``ValueError`` naming the problem if a batch of entity graphs breaks the HGAT conventions:
     entity 0 is real and in the self group, no other real entity is in the self group, and every real
-    entity's group id is in ``[0, n_groups)``.
+    entity's group id is in ``[0, n_groups)`` (and among ``groups`` when given).
 
     :param entity_mask: ``(B, E)`` bool
     :param entity_group: ``(B, E)`` long
     :param n_groups: number of known groups
     :param self_group: group id of the ego agent
     :param group_names: names of the groups, for the error messages
+    :param groups: the group ids the network was built for (default: all)
     """
     mask = entity_mask.bool()
     group = entity_group.long()
-    out_of_range = ((group < 0) | (group >= n_groups)) & mask
+    known = th.arange(n_groups, device=group.device) if groups is None else th.tensor(groups, device=group.device)
+    out_of_range = ~th.isin(group, known) & mask
     misplaced_ego = ~mask[:, 0] | (group[:, 0] != self_group)
     extra_self = (group[:, 1:] == self_group) & mask[:, 1:]
     # One device synchronisation in the common case where everything is fine.
@@ -264,6 +277,11 @@ def check_entity_graph(
     names = list(group_names) if group_names is not None else [str(g) for g in range(n_groups)]
     if out_of_range.any():
         bad_ids = sorted(set(group[out_of_range].tolist()))
+        if groups is not None and all(0 <= g < n_groups for g in bad_ids):
+            raise ValueError(
+                f"entity_group holds the ids {bad_ids} for real entities, but the network was built for the "
+                f"groups {[names[g] for g in groups]} only (from the observation space's bounds or `groups`)"
+            )
         raise ValueError(
             f"entity_group holds the ids {bad_ids} for real entities, but only {n_groups} groups are known "
             f"({names}); pass matching group_names"
