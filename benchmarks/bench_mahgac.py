@@ -270,6 +270,25 @@ def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> No
 
     cells, labels = group_cells(rows), table_rows(rows)
     shown = [m for m in METRICS if m[0] != "mean_successful_episode_length"]
+    if len({task for task, _ in labels}) == 1 and len(labels) > 1:  # one task at several N: a scaling curve
+        task = labels[0][0]
+        sizes = [n for _, n in labels]
+        fig, axes = plt.subplots(1, len(shown), figsize=(4 * len(shown), 3.4))
+        for ax, (key, title, scale) in zip(axes, shown):
+            for algo in algos:
+                stats = [cell_statistics(cells.get((task, n, algo), []), key) for n in sizes]
+                ax.errorbar(sizes, [scale * m for m, _, _ in stats], yerr=[scale * e for _, e, _ in stats],
+                            marker="o", capsize=3, label=algo)
+            ax.set_title(title.split(",")[0], fontsize=9)
+            ax.set_xlabel("agents N")
+            ax.set_xticks(sizes)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(task.replace("_", " ") + " (mean ± std over seeds)", fontsize=10)
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return
     fig, axes = plt.subplots(len(shown), 1, figsize=(max(6.0, 1.6 * len(labels) * len(algos) / 3), 8))
     width = 0.8 / len(algos)
     x = np.arange(len(labels))
