@@ -262,7 +262,9 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
 
 
 def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> None:
-    """Grouped bars (mean ± std over seeds) of success rate, episode length and return per (task, N)."""
+    """Success rate, episode length and return (mean ± std over seeds), one row of panels per metric:
+    grouped bars per task at N = 3 (the tasks table) and curves over N (the scale table), side by side.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -270,38 +272,42 @@ def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> No
 
     cells, labels = group_cells(rows), table_rows(rows)
     shown = [m for m in METRICS if m[0] != "mean_successful_episode_length"]
-    if len({task for task, _ in labels}) == 1 and len(labels) > 1:  # one task at several N: a scaling curve
-        task = labels[0][0]
-        sizes = [n for _, n in labels]
-        fig, axes = plt.subplots(1, len(shown), figsize=(4 * len(shown), 3.4))
-        for ax, (key, title, scale) in zip(axes, shown):
-            for algo in algos:
-                stats = [cell_statistics(cells.get((task, n, algo), []), key) for n in sizes]
-                ax.errorbar(sizes, [scale * m for m, _, _ in stats], yerr=[scale * e for _, e, _ in stats],
-                            marker="o", capsize=3, label=algo)
-            ax.set_title(title.split(",")[0], fontsize=9)
-            ax.set_xlabel("agents N")
-            ax.set_xticks(sizes)
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8)
-        fig.suptitle(task.replace("_", " ") + " (mean ± std over seeds)", fontsize=10)
-        fig.tight_layout()
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return
-    fig, axes = plt.subplots(len(shown), 1, figsize=(max(6.0, 1.6 * len(labels) * len(algos) / 3), 8))
-    width = 0.8 / len(algos)
-    x = np.arange(len(labels))
-    for ax, (key, title, scale) in zip(axes, shown):
-        for k, algo in enumerate(algos):
-            stats = [cell_statistics(cells.get((task, n, algo), []), key) for task, n in labels]
-            means = [scale * m if c else 0.0 for m, _, c in stats]
-            stds = [scale * s if c else 0.0 for _, s, c in stats]
-            ax.bar(x + (k - (len(algos) - 1) / 2) * width, means, width, yerr=stds, capsize=2, label=algo)
-        ax.set_title(title.split(",")[0], fontsize=9)
-        ax.set_xticks(x, [f"{task.replace('_', ' ')}\nN={n}" for task, n in labels], fontsize=7)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=len(algos))
+    sizes_per_task: dict[str, list[int]] = {}
+    for task, n_agents in labels:
+        sizes_per_task.setdefault(task, []).append(n_agents)
+    scaled = [task for task, sizes in sizes_per_task.items() if len(sizes) > 1]
+    bar_labels = [(task, n) for task, n in labels if task not in scaled or n == min(sizes_per_task[task])]
+    panels = (["bars"] if len(bar_labels) > 1 or not scaled else []) + (["curves"] if scaled else [])
+    widths = [max(1.0, len(bar_labels) * len(algos) / 4) if panel == "bars" else 1.0 for panel in panels]
+    fig, axes = plt.subplots(
+        len(shown), len(panels), figsize=(4.2 * sum(widths), 2.8 * len(shown)), squeeze=False,
+        gridspec_kw={"width_ratios": widths},
+    )
+    for row_axes, (key, title, scale) in zip(axes, shown):
+        for ax, panel in zip(row_axes, panels):
+            if panel == "bars":
+                x, width = np.arange(len(bar_labels)), 0.8 / len(algos)
+                for k, algo in enumerate(algos):
+                    stats = [cell_statistics(cells.get((task, n, algo), []), key) for task, n in bar_labels]
+                    ax.bar(x + (k - (len(algos) - 1) / 2) * width, [scale * m if c else 0.0 for m, _, c in stats],
+                           width, yerr=[scale * s if c else 0.0 for _, s, c in stats], capsize=2, label=algo)
+                ax.set_xticks(x, [f"{task.replace('_', chr(10))}\nN={n}" for task, n in bar_labels], fontsize=7)
+                ax.grid(axis="y", alpha=0.3)
+                ax.set_title(title.split(",")[0], fontsize=9)
+            else:
+                for task in scaled:
+                    sizes = sizes_per_task[task]
+                    for algo in algos:
+                        stats = [cell_statistics(cells.get((task, n, algo), []), key) for n in sizes]
+                        ax.errorbar(sizes, [scale * m for m, _, _ in stats], yerr=[scale * e for _, e, _ in stats],
+                                    marker="o", capsize=3, label=f"{algo}, {task.replace('_', ' ')}")
+                    ax.set_xticks(sizes)
+                ax.set_xlabel("agents N", fontsize=8)
+                ax.grid(alpha=0.3)
+                ax.set_title(f"{title.split(',')[0]} vs team size", fontsize=9)
+    for ax in axes[0]:
+        ax.legend(fontsize=7)
+    fig.suptitle("mean ± std over seeds", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
