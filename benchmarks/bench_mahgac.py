@@ -351,17 +351,18 @@ def main() -> None:
         args.sizes = [size for size in args.sizes if size <= 5]
         args.out = args.out.with_name(args.out.name + "_quick")
 
+    # Seed-major order: a study cut short has every algorithm at its first seeds.
     jobs: list[tuple[str, str, int, int]] = []
     if args.part in ("tasks", "all"):
         jobs += [
-            (algo, task, 3, seed) for task in args.tasks for algo in args.algos for seed in range(args.seeds)
+            (algo, task, 3, seed) for task in args.tasks for seed in range(args.seeds) for algo in args.algos
         ]
     if args.part in ("scale", "all"):
         jobs += [
             (algo, "cooperative_navigation", n, seed)
             for n in args.sizes
-            for algo in args.algos
             for seed in range(args.seeds)
+            for algo in args.algos
         ]
     jobs = list(dict.fromkeys(jobs))  # N = 3 navigation belongs to both tables
 
