@@ -291,7 +291,8 @@ def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> No
                     stats = [cell_statistics(cells.get((task, n, algo), []), key) for task, n in bar_labels]
                     ax.bar(x + (k - (len(algos) - 1) / 2) * width, [scale * m if c else 0.0 for m, _, c in stats],
                            width, yerr=[scale * s if c else 0.0 for _, s, c in stats], capsize=2, label=algo)
-                ax.set_xticks(x, [f"{task.replace('_', chr(10))}\nN={n}" for task, n in bar_labels], fontsize=7)
+                names = [task.replace("_", "\n") for task, _ in bar_labels]
+                ax.set_xticks(x, [f"{name}\nN={n}" for name, (_, n) in zip(names, bar_labels)], fontsize=7)
                 ax.grid(axis="y", alpha=0.3)
                 ax.set_title(title.split(",")[0], fontsize=9)
             else:

@@ -29,7 +29,7 @@ def fixed_group_ids(group_space: gym.Space) -> tuple[int, ...] | None:
     """The group ids an ``entity_group`` space allows when its bounds fix every slot's group
     (``Box`` with ``low == high``), else None (any group may occur)."""
     if isinstance(group_space, spaces.Box) and np.array_equal(group_space.low, group_space.high):
-        return tuple(sorted({int(g) for g in np.unique(group_space.low)} | {0}))
+        return tuple(int(g) for g in np.unique(group_space.low))
     return None
 
 

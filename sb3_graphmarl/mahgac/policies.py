@@ -278,9 +278,9 @@ class HGATCritic(nn.Module):
         self.teammate_group = teammate_group
         width = max(obs_dim + n_actions, entity_dim or 0)
         if entity_dim is None:
-            groups: Sequence[int] = (0, teammate_group)
+            groups: Sequence[int] = (teammate_group,)  # HGAT adds the self group
         else:
-            groups = range(n_groups) if entity_groups is None else (*entity_groups, 0, teammate_group)
+            groups = range(n_groups) if entity_groups is None else (*entity_groups, teammate_group)
         self.hgat = HGAT(
             width,
             n_groups,
