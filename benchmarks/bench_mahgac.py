@@ -56,9 +56,10 @@ PPO_ALGOS = ("hgat_ppo", "mlp_ppo")
 SCALE_SIZES = (3, 5, 10, 15)
 
 
-def soft_ac_kwargs(quick: bool) -> dict[str, Any]:
-    """MAAC's training-script settings mapped to SB3 (12 parallel teams, 4 updates every 100 team steps)."""
-    kwargs: dict[str, Any] = {
+#: Settings of the soft actor-critic rows (MAHGAC and MAAC share them).
+SOFT_AC_PROFILES: dict[str, dict[str, Any]] = {
+    # MAAC's training script: 12 parallel teams, 4 updates of batch 1024 every 100 team steps.
+    "maac": {
         "learning_rate": 1e-3,
         "buffer_size": 1_000_000,
         "learning_starts": 1024,
@@ -69,7 +70,27 @@ def soft_ac_kwargs(quick: bool) -> dict[str, Any]:
         "gradient_steps": 4,
         "ent_coef": 0.01,
         "reward_scaling": True,
-    }
+    },
+    # A CPU budget of about 1e5 team steps: one update of batch 256 per vector step (12 team steps), faster
+    # targets (tau 0.005) and the PPO rows' discount 0.95. A quarter of MAAC's samples per team step.
+    "cpu": {
+        "learning_rate": 1e-3,
+        "buffer_size": 200_000,
+        "learning_starts": 1024,
+        "batch_size": 256,
+        "tau": 0.005,
+        "gamma": 0.95,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "ent_coef": 0.01,
+        "reward_scaling": True,
+    },
+}
+
+
+def soft_ac_kwargs(profile: str, quick: bool) -> dict[str, Any]:
+    """The constructor kwargs of a soft actor-critic row under ``profile`` (see :data:`SOFT_AC_PROFILES`)."""
+    kwargs = dict(SOFT_AC_PROFILES[profile])
     if quick:
         kwargs.update(batch_size=128, learning_starts=256, buffer_size=50_000)
     return kwargs
@@ -114,7 +135,7 @@ def make_eval_env(algo: str, task: str, env_kwargs: dict[str, Any], n_envs: int,
 
 
 def build(
-    algo: str, task: str, n_agents: int, n_envs: int, seed: int, quick: bool, device: str
+    algo: str, task: str, n_agents: int, n_envs: int, seed: int, quick: bool, device: str, profile: str = "maac"
 ) -> tuple[BaseAlgorithm, int]:
     """:return: the model and how many of its timesteps make one team step"""
     env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, n_envs, seed)
@@ -127,7 +148,7 @@ def build(
         model = PPO(policy, env, seed=seed, device=device, verbose=0, policy_kwargs=policy_kwargs, **kwargs)
         return model, n_agents
     cls, policy = (MAHGAC, "HGATPolicy") if algo == "mahgac" else (MAAC, "AttentionPolicy")
-    return cls(policy, env, seed=seed, device=device, verbose=0, **soft_ac_kwargs(quick)), 1
+    return cls(policy, env, seed=seed, device=device, verbose=0, **soft_ac_kwargs(profile, quick)), 1
 
 
 def evaluate(
@@ -174,7 +195,9 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
     """Train one ``(algo, task, N, seed)`` run and test it on fresh worlds."""
     algo, task, n_agents, seed = job
     th.set_num_threads(args.threads)
-    model, timesteps_per_team_step = build(algo, task, n_agents, args.n_envs, seed, args.quick, args.device)
+    model, timesteps_per_team_step = build(
+        algo, task, n_agents, args.n_envs, seed, args.quick, args.device, args.profile
+    )
     start = time.perf_counter()
     model.learn(args.timesteps * timesteps_per_team_step)
     train_seconds = time.perf_counter() - start
@@ -198,6 +221,7 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
         timesteps=args.timesteps,
         train_seconds=train_seconds,
         device=args.device,
+        profile=args.profile if algo not in PPO_ALGOS else "ppo_cpu",
         **metrics,
     )
 
@@ -246,6 +270,7 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
             lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
         lines.append("")
     seeds = sorted({row["seed"] for row in rows})
+    profiles = sorted({row.get("profile", "maac") for row in rows if row["algo"] not in PPO_ALGOS})
     timesteps = sorted({row["timesteps"] for row in rows})
     minutes = {
         algo: np.median([row["train_seconds"] for row in rows if row["algo"] == algo and row["N"] == 3]) / 60
@@ -254,7 +279,8 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
     }
     lines += [
         f"Seeds {seeds}; team steps per run {timesteps}; device {rows[0]['device'] if rows else '-'}; "
-        f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds.",
+        f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds; "
+        f"soft actor-critic profile {', '.join(profiles) or '-'}.",
         "Median training minutes per run at N = 3: "
         + ", ".join(f"{algo} {value:.1f}" for algo, value in minutes.items()),
     ]
@@ -334,6 +360,9 @@ def main() -> None:
     parser.add_argument(
         "--stochastic-eval", action="store_true", help="sample actions at test time instead of argmax"
     )
+    parser.add_argument(
+        "--profile", choices=tuple(SOFT_AC_PROFILES), default="maac", help="settings of the MAHGAC/MAAC rows"
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads per run")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (give each a core)")
@@ -372,7 +401,12 @@ def main() -> None:
     rows: list[dict[str, Any]] = (
         json.loads(json_path.read_text()) if args.resume and json_path.exists() else []
     )
-    done = {(r["algo"], r["task"], r["N"], r["seed"]) for r in rows if r["timesteps"] == args.timesteps}
+    done = {
+        (r["algo"], r["task"], r["N"], r["seed"])
+        for r in rows
+        if r["timesteps"] == args.timesteps
+        and (r["algo"] in PPO_ALGOS or r.get("profile", "maac") == args.profile)
+    }
     todo = [job for job in jobs if job not in done]
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no torch state crosses a fork
     with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:

@@ -12,7 +12,8 @@ import optuna
 import pytest
 from graphmarl_envs.combat.maps import MAPS
 
-from sb3_graphmarl.zoo.benchmark import SUITES, Suite, markdown_table, run_commands
+from sb3_graphmarl.zoo import benchmark
+from sb3_graphmarl.zoo.benchmark import SUITES, Suite, markdown_table, run_commands, run_suite
 from sb3_graphmarl.zoo.config import check_hyperparams, evaluate_kwargs_string, load_hyperparams
 from sb3_graphmarl.zoo.enjoy import enjoy_command
 from sb3_graphmarl.zoo.plot import (
@@ -475,6 +476,22 @@ def test_benchmark_grid_commands_and_table(tmp_path):
     assert SUITES["g2acg_paper"].quick().n_timesteps == 2000 and SUITES["g2acg_paper"].quick().seeds == (0,)
     table = markdown_table([{"algo": "qmix", "win_rate": 0.5, "command": "python -m x"}])
     assert table.splitlines()[2] == "| qmix | 0.5 | `python -m x` |"
+
+
+def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, monkeypatch):
+    suite = Suite(("qmix",), (TINY_ENV,), (0,), 300)
+    train_args = ["--eval-freq", "1000", "--eval-episodes", "2", "--n-eval-envs", "2", "-params", "batch_size:2"]
+    (first,) = run_suite(suite, str(tmp_path), extra_args=train_args)
+    assert first["status"] == "ok" and first["timesteps"] == 300
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(benchmark.subprocess, "run", no_training)
+    assert run_suite(suite, str(tmp_path), extra_args=train_args, resume=True) == [first]
+    # Another command (here: more test episodes) is a different run, so it trains.
+    with pytest.raises(AssertionError, match="trained again"):
+        run_suite(suite, str(tmp_path), extra_args=[*train_args, "--eval-episodes", "3"], resume=True)
 
 
 # ------------------------------------------------------------------------------------------- tune

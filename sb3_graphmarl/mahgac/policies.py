@@ -34,7 +34,8 @@ from torch import nn
 
 from sb3_graphmarl.common.extractors import GlobalStateExtractor, HGATExtractor, fixed_group_ids
 from sb3_graphmarl.common.joint_layout import check_joint_spaces as check_joint_layout
-from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear, masked_softmax
+from sb3_graphmarl.nn.graph import masked_softmax
+from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear
 
 #: Keys of the joint observation every policy reads.
 CORE_OBSERVATION_KEYS = ("obs", "action_mask", "alive")

@@ -20,17 +20,22 @@ from torch import nn
 def masked_softmax(scores: th.Tensor, mask: th.Tensor, dim: int = -1) -> th.Tensor:
     """Softmax over the allowed entries only; rows without an allowed entry become all zeros.
 
-    A finite fill value (instead of ``-inf``) keeps fully masked rows free of NaN, in the forward
-    and the backward pass.
+    Written with elementwise ops rather than ``th.softmax``, which is several times slower on CPU when
+    the normalised dimension is short (a handful of agents or entities). Values and gradients stay
+    finite for fully masked rows, and masked entries get neither weight nor gradient.
 
     :param scores: attention logits
     :param mask: boolean tensor broadcastable to ``scores``, True where attending is allowed
     :param dim: the dimension to normalise over
     :return: weights that sum to one over the allowed entries of each row (zero elsewhere)
     """
-    mask = mask.expand_as(scores)
-    filled = scores.masked_fill(~mask, th.finfo(scores.dtype).min)
-    return th.softmax(filled, dim=dim) * mask
+    keep = mask.to(scores.dtype)
+    limits = th.finfo(scores.dtype)
+    # The largest allowed score of each row (masked entries pushed to the lowest float first).
+    peak = (scores.detach() + (keep - 1.0) * limits.max).amax(dim=dim, keepdim=True)
+    # Allowed entries are <= 0 after the shift, so the clamp only tames masked ones (and empty rows).
+    weights = (scores - peak).clamp(max=0.0).exp() * keep
+    return weights / weights.sum(dim=dim, keepdim=True).clamp(min=limits.tiny)
 
 
 def attention_entropy(weights: th.Tensor, mask: th.Tensor) -> th.Tensor:

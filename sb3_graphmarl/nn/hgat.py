@@ -31,25 +31,10 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_graphmarl.nn.graph import masked_softmax
+
 #: Group names of the entity-graph observations, indexed by group id (``entity_group`` values).
 ENTITY_GROUPS: tuple[str, ...] = ("self", "teammates", "landmarks", "opponents", "obstacles")
-
-
-def masked_softmax(logits: th.Tensor, mask: th.Tensor, dim: int = -1) -> th.Tensor:
-    """Softmax over the entries where ``mask`` is True; rows without any such entry become all zeros.
-
-    Both the values and the gradients stay finite for fully masked rows (no ``-inf - -inf``).
-
-    :param logits: attention logits
-    :param mask: boolean mask broadcastable to ``logits``
-    :param dim: dimension to normalise over
-    :return: attention weights, summing to 1 over the unmasked entries of each non-empty row
-    """
-    mask = mask.expand_as(logits)
-    has_entry = mask.any(dim=dim, keepdim=True)
-    # Empty rows are softmaxed over everything (finite) and then zeroed.
-    logits = logits.masked_fill(~(mask | ~has_entry), float("-inf"))
-    return th.softmax(logits, dim=dim) * has_entry
 
 
 class GroupedLinear(nn.Module):

@@ -5,12 +5,17 @@ command alone; ``--jobs K`` runs K of them at once. Runs of seed ``s`` log to ``
 parallel runs then never share an RL Zoo ``<algo>/<env>`` folder, whose run ids are not safe against
 concurrent creation. The table (markdown and CSV) has one row per run with its final test win rate and
 return, wall time, run folder and command; the learning curves of the suite are drawn as by ``plot``.
+
+A finished run leaves its row in ``benchmark_row.json`` inside its run folder. With ``--resume`` a grid
+too long for one sitting goes on where it stopped: runs whose latest folder holds a row with the same
+command are taken from there, and only the others (never started, failed, or cut off) are run.
 """
 
 from __future__ import annotations
 
 import argparse
 import glob
+import json
 import os
 import shlex
 import subprocess
@@ -25,6 +30,8 @@ import numpy as np
 PAPER_MAPS = ("2s3z", "3s5z", "8m", "8m_vs_9m")
 VD_ALGOS = ("qmix", "dicg", "gacg", "g2acg")
 NO_EVALUATION = dict(win_rate="", mean_return="", timesteps="")
+#: File in a finished run's folder holding its table row.
+ROW_FILE = "benchmark_row.json"
 
 
 @dataclass(frozen=True)
@@ -90,10 +97,30 @@ def _run_one(algo: str, env: str, seed: int, command: list[str], log_folder: str
     )
     folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
     row.update(_final_evaluation(folder) if succeeded and folder else dict(NO_EVALUATION))
-    row.update(seconds=round(seconds, 1), run_folder=folder or "", command=shlex.join(["python", *command[1:]]))
+    row.update(seconds=round(seconds, 1), run_folder=folder or "", command=_display_command(command))
     if completed.returncode != 0:
         print(completed.stderr[-2000:], file=sys.stderr)
+    elif folder:
+        temporary = os.path.join(folder, ROW_FILE + ".tmp")
+        with open(temporary, "w") as handle:
+            json.dump(row, handle, indent=1)
+        os.replace(temporary, os.path.join(folder, ROW_FILE))
     return row
+
+
+def _display_command(command: Sequence[str]) -> str:
+    return shlex.join(["python", *command[1:]])
+
+
+def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object] | None:
+    """The stored row of the latest run of ``(algo, env, seed)`` if it finished with this same command."""
+    folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+    path = os.path.join(folder, ROW_FILE) if folder else ""
+    if not folder or not os.path.isfile(path):
+        return None
+    with open(path) as handle:
+        row = json.load(handle)
+    return row if row.get("command") == _display_command(command) else None
 
 
 def _final_evaluation(folder: str) -> dict[str, object]:
@@ -120,19 +147,26 @@ def markdown_table(rows: Sequence[dict[str, object]]) -> str:
 
 
 def run_suite(
-    suite: Suite, log_folder: str, jobs: int = 1, extra_args: Sequence[str] = ()
+    suite: Suite, log_folder: str, jobs: int = 1, extra_args: Sequence[str] = (), resume: bool = False
 ) -> list[dict[str, object]]:
-    """Run every cell of ``suite`` (``jobs`` processes at once); return the table rows in grid order."""
+    """Run every cell of ``suite`` (``jobs`` processes at once); return the table rows in grid order.
+
+    :param resume: take the runs that already finished with the same command from their folders
+    """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     commands = run_commands(suite, log_folder, extra_args)
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(_run_one, algo, env, seed, command, log_folder) for algo, env, seed, command in commands]
+        pending = []
+        for algo, env, seed, command in commands:
+            row = finished_row(algo, env, seed, command, log_folder) if resume else None
+            pending.append(row if row is not None else pool.submit(_run_one, algo, env, seed, command, log_folder))
         rows = []
-        for future in futures:
-            row = future.result()
+        for item in pending:
+            row = item if isinstance(item, dict) else item.result()
             rows.append(row)
-            print(f"{row['algo']} {row['env']} seed {row['seed']}: {row['status']}, win rate {row['win_rate']}, {row['seconds']} s")
+            origin = "finished before" if isinstance(item, dict) else f"{row['seconds']} s"
+            print(f"{row['algo']} {row['env']} seed {row['seed']}: {row['status']}, win rate {row['win_rate']}, {origin}")
     return rows
 
 
@@ -151,6 +185,9 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     parser.add_argument("-f", "--log-folder", default="benchmark_logs")
     parser.add_argument("-o", "--output", default="benchmark_results", help="stem of the .md/.csv/.png outputs")
     parser.add_argument("--train-args", default="", help="extra train flags, quoted (e.g. \"--eval-freq 5000\")")
+    parser.add_argument(
+        "--resume", action="store_true", help="keep the runs that already finished with the same command"
+    )
     args = parser.parse_args(argv)
 
     base = SUITES[args.suite]
@@ -166,7 +203,7 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     if "--num-threads" not in train_args:
         # parallel runs share the cores: oversubscribed torch threads slow small ops down many times
         train_args += ["--num-threads", str(max(1, (os.cpu_count() or 1) // max(args.jobs, 1)))]
-    rows = run_suite(suite, args.log_folder, args.jobs, train_args)
+    rows = run_suite(suite, args.log_folder, args.jobs, train_args, resume=args.resume)
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     write_csv(rows, f"{args.output}.csv")
     with open(f"{args.output}.md", "w") as handle:
