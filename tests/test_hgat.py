@@ -17,7 +17,6 @@ from sb3_graphmarl.nn.hgat import (
     FlatEntitySplit,
     GroupedLinear,
     check_entity_graph,
-    masked_softmax,
 )
 
 ENTITY_DIM = 6
@@ -200,16 +199,6 @@ def test_grouped_linear_matches_per_group_maps():
     x, group = th.randn(2, 9, 5), th.randint(0, 3, (2, 9))
     expected = th.einsum("bei,beio->beo", x, layer.weight[group]) + layer.bias[group]
     assert th.allclose(layer(x, group), expected, atol=1e-6)
-
-
-def test_masked_softmax_empty_rows():
-    logits = th.randn(2, 3, requires_grad=True)
-    mask = th.tensor([[True, False, True], [False, False, False]])
-    weights = masked_softmax(logits, mask)
-    assert th.allclose(weights.sum(-1), th.tensor([1.0, 0.0]))
-    assert weights[0, 1] == 0
-    weights.sum().backward()
-    assert th.isfinite(logits.grad).all()
 
 
 def test_check_entity_graph_errors():

@@ -29,6 +29,22 @@ def test_masked_softmax_rows_sum_to_one_over_the_allowed_entries():
     assert th.isfinite(scores.grad).all()
 
 
+def test_masked_softmax_matches_softmax_over_the_allowed_entries_along_any_dim():
+    th.manual_seed(1)
+    scores = (th.randn(4, 6, 3) * 5).requires_grad_(True)
+    mask = th.rand(4, 6, 3) > 0.5
+    mask[:, 0, :] = True  # every column (dim -2) has an allowed entry
+    # Masked entries far above and below the allowed ones must change nothing.
+    scores_with_junk = th.where(mask, scores, th.where(th.rand(4, 6, 3) > 0.5, 1e4, -1e4))
+    weights = masked_softmax(scores_with_junk, mask, dim=-2)
+    reference = th.softmax(scores.masked_fill(~mask, float("-inf")), dim=-2)
+    assert th.allclose(weights, reference, atol=1e-6)
+    upstream = th.randn(4, 6, 3)
+    (grad,) = th.autograd.grad((weights * upstream).sum(), scores)
+    (reference_grad,) = th.autograd.grad((reference * upstream).sum(), scores)
+    assert th.allclose(grad, reference_grad, atol=1e-5)
+
+
 def test_attention_excludes_dead_agents():
     th.manual_seed(0)
     alive = th.tensor([[True, False, True, True], [False, False, False, False]])
