@@ -60,10 +60,10 @@ class GroupedLinear(nn.Module):
         :return: ``(..., out_features)``
         """
         one_hot = F.one_hot(group, self.n_groups).to(x.dtype)
-        # Placing x in its group's slot of a (n_groups * in_features) vector turns the per-group maps into
-        # one block-diagonal matmul.
-        slotted = (one_hot.unsqueeze(-1) * x.unsqueeze(-2)).flatten(-2)
-        return slotted @ self.weight.flatten(0, 1) + one_hot @ self.bias
+        # Placing x in its group's slot of a (n_groups * in_features) vector, followed by the one-hot group
+        # (which picks the bias), turns the per-group maps into one block-diagonal matmul.
+        slotted = th.cat([(one_hot.unsqueeze(-1) * x.unsqueeze(-2)).flatten(-2), one_hot], dim=-1)
+        return slotted @ th.cat([self.weight.flatten(0, 1), self.bias], dim=0)
 
     def extra_repr(self) -> str:
         return f"in_features={self.in_features}, out_features={self.out_features}, n_groups={self.n_groups}"
