@@ -14,10 +14,15 @@ as the episode limit) and over the successful ones only (the paper's MEL), and t
 The tasks run with their defaults (50-step episodes that end on success, success thresholds 0.1 for
 navigation, 0.05 for the formations); the entity graph is padded to ``n_max = N``.
 
+MAHGAC and MAAC share the settings of ``--profile``: ``maac`` (MAAC's training script, batch 1024: about
+80 min per 100k-team-step MAHGAC run at N = 3 on one CPU core) or ``cpu`` (batch 256, one update per
+vector step: 20-30 min). The PPO rows always use :func:`ppo_kwargs`.
+
 Usage::
 
     python benchmarks/bench_mahgac.py --quick                  # minutes: tiny budgets, one seed
     python benchmarks/bench_mahgac.py --part tasks --seeds 3   # the full N = 3 table
+    python benchmarks/bench_mahgac.py --part tasks --profile cpu --timesteps 100000 --resume
     python benchmarks/bench_mahgac.py --part scale             # the N = 3..15 table
     python benchmarks/bench_mahgac.py --device cuda --timesteps 2000000 --out benchmarks/results/mahgac
 
@@ -368,6 +373,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (give each a core)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/mahgac"))
     parser.add_argument("--resume", action="store_true", help="skip runs already in <out>.json")
+    parser.add_argument(
+        "--report", action="store_true", help="run nothing: write the tables and plot of <out>.json"
+    )
     args = parser.parse_args()
     defaults = (
         {"seeds": 1, "timesteps": 3_000, "eval_episodes": 20}
@@ -399,7 +407,7 @@ def main() -> None:
     json_path, md_path = args.out.with_suffix(".json"), args.out.with_suffix(".md")
     json_path.parent.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = (
-        json.loads(json_path.read_text()) if args.resume and json_path.exists() else []
+        json.loads(json_path.read_text()) if (args.resume or args.report) and json_path.exists() else []
     )
     done = {
         (r["algo"], r["task"], r["N"], r["seed"])
@@ -407,7 +415,9 @@ def main() -> None:
         if r["timesteps"] == args.timesteps
         and (r["algo"] in PPO_ALGOS or r.get("profile", "maac") == args.profile)
     }
-    todo = [job for job in jobs if job not in done]
+    if args.report and not rows:
+        parser.error(f"--report: no rows in {json_path}")
+    todo = [] if args.report else [job for job in jobs if job not in done]
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no torch state crosses a fork
     with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
         futures = [pool.submit(run_one, job, args) for job in todo]
