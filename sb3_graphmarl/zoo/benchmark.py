@@ -58,10 +58,12 @@ def _combat(*maps: str) -> tuple[str, ...]:
     return tuple(f"graphmarl/Combat-{name}-v0" for name in maps)
 
 
-#: Named suites. ``g2acg_paper`` is the G2ACG paper's grid at the GACG code's SMAC budget.
+#: Named suites. ``g2acg_paper`` is the G2ACG paper's grid at the GACG code's SMAC budget; ``vd_curves``
+#: the learning-curve grid of the value-decomposition benchmark (two of the paper's maps, 1M steps).
 SUITES: dict[str, Suite] = {
     "smoke": Suite(("qmix", "g2acg"), _combat("3m"), (0,), 2_000),
     "small": Suite(VD_ALGOS, _combat("3m", "8m"), (0, 1, 2), 100_000),
+    "vd_curves": Suite(VD_ALGOS, _combat("3s5z", "8m_vs_9m"), (0, 1, 2), 1_000_000),
     "g2acg_paper": Suite(VD_ALGOS, _combat(*PAPER_MAPS), (0, 1, 2, 3, 4), 2_050_000),
 }
 
