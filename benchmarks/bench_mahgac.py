@@ -1,4 +1,5 @@
-"""Success rate and mean episode length of MAHGAC, MAAC, HGAT-PPO and MLP-PPO on the four MPE tasks.
+"""Success rate and mean episode length of MAHGAC, MAAC, HGAT-PPO and MLP-PPO on the four MPE tasks
+(and of a team playing uniformly random available actions, ``random``, the floor of the tables).
 
 Two tables, as in the MAHGAC paper:
 
@@ -56,8 +57,9 @@ from sb3_graphmarl.mahgac.maac import MAAC
 from sb3_graphmarl.mahgac.mahgac import MAHGAC
 
 TASKS = ("cooperative_navigation", "linear_formation", "polygon_formation", "confronting_pursuit")
-ALGOS = ("mahgac", "maac", "hgat_ppo", "mlp_ppo")
+ALGOS = ("mahgac", "maac", "hgat_ppo", "mlp_ppo", "random")
 PPO_ALGOS = ("hgat_ppo", "mlp_ppo")
+SOFT_AC_ALGOS = ("mahgac", "maac")
 SCALE_SIZES = (3, 5, 10, 15)
 
 
@@ -139,11 +141,36 @@ def make_eval_env(algo: str, task: str, env_kwargs: dict[str, Any], n_envs: int,
     return make_joint_vec_env(task, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
 
 
+class RandomTeam:
+    """Uniformly random available actions for every agent: the floor of the tables (nothing to train).
+
+    :param env: a joint-layout VecEnv
+    :param seed: seed of the action draws
+    """
+
+    def __init__(self, env: VecEnv, seed: int) -> None:
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+
+    def learn(self, total_timesteps: int) -> RandomTeam:
+        return self
+
+    def get_env(self) -> VecEnv:
+        return self.env
+
+    def predict(self, observation: dict[str, np.ndarray], deterministic: bool = False) -> tuple[np.ndarray, None]:
+        mask = np.asarray(observation["action_mask"], dtype=bool)
+        # argmax of uniform scores over the available actions is a uniform choice among them
+        return np.argmax(self.rng.random(mask.shape) * mask, axis=-1), None
+
+
 def build(
     algo: str, task: str, n_agents: int, n_envs: int, seed: int, quick: bool, device: str, profile: str = "maac"
-) -> tuple[BaseAlgorithm, int]:
+) -> tuple[BaseAlgorithm | RandomTeam, int]:
     """:return: the model and how many of its timesteps make one team step"""
     env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, n_envs, seed)
+    if algo == "random":
+        return RandomTeam(env, seed), 1
     if algo in PPO_ALGOS:
         kwargs = ppo_kwargs(quick)
         kwargs["batch_size"] = kwargs["n_steps"] * n_envs * n_agents // 4
@@ -157,7 +184,7 @@ def build(
 
 
 def evaluate(
-    model: BaseAlgorithm,
+    model: BaseAlgorithm | RandomTeam,
     env: VecEnv,
     n_episodes: int,
     slots_per_team: int,
@@ -226,7 +253,7 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
         timesteps=args.timesteps,
         train_seconds=train_seconds,
         device=args.device,
-        profile=args.profile if algo not in PPO_ALGOS else "ppo_cpu",
+        profile=args.profile if algo in SOFT_AC_ALGOS else ("ppo_cpu" if algo in PPO_ALGOS else "-"),
         **metrics,
     )
 
@@ -275,7 +302,7 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
             lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
         lines.append("")
     seeds = sorted({row["seed"] for row in rows})
-    profiles = sorted({row.get("profile", "maac") for row in rows if row["algo"] not in PPO_ALGOS})
+    profiles = sorted({row.get("profile", "maac") for row in rows if row["algo"] in SOFT_AC_ALGOS})
     timesteps = sorted({row["timesteps"] for row in rows})
     minutes = {
         algo: np.median([row["train_seconds"] for row in rows if row["algo"] == algo and row["N"] == 3]) / 60
@@ -413,7 +440,7 @@ def main() -> None:
         (r["algo"], r["task"], r["N"], r["seed"])
         for r in rows
         if r["timesteps"] == args.timesteps
-        and (r["algo"] in PPO_ALGOS or r.get("profile", "maac") == args.profile)
+        and (r["algo"] not in SOFT_AC_ALGOS or r.get("profile", "maac") == args.profile)
     }
     if args.report and not rows:
         parser.error(f"--report: no rows in {json_path}")
