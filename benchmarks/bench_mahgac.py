@@ -165,9 +165,20 @@ class RandomTeam:
 
 
 def build(
-    algo: str, task: str, n_agents: int, n_envs: int, seed: int, quick: bool, device: str, profile: str = "maac"
+    algo: str,
+    task: str,
+    n_agents: int,
+    n_envs: int,
+    seed: int,
+    quick: bool,
+    device: str,
+    profile: str = "maac",
+    agent_id: bool = True,
 ) -> tuple[BaseAlgorithm | RandomTeam, int]:
-    """:return: the model and how many of its timesteps make one team step"""
+    """:return: the model and how many of its timesteps make one team step
+
+    :param agent_id: the soft actor-critics' heads read one-hot agent ids (their ``agent_id`` policy option)
+    """
     env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, n_envs, seed)
     if algo == "random":
         return RandomTeam(env, seed), 1
@@ -180,7 +191,16 @@ def build(
         model = PPO(policy, env, seed=seed, device=device, verbose=0, policy_kwargs=policy_kwargs, **kwargs)
         return model, n_agents
     cls, policy = (MAHGAC, "HGATPolicy") if algo == "mahgac" else (MAAC, "AttentionPolicy")
-    return cls(policy, env, seed=seed, device=device, verbose=0, **soft_ac_kwargs(profile, quick)), 1
+    model = cls(
+        policy,
+        env,
+        seed=seed,
+        device=device,
+        verbose=0,
+        policy_kwargs={"agent_id": agent_id},
+        **soft_ac_kwargs(profile, quick),
+    )
+    return model, 1
 
 
 def evaluate(
@@ -228,7 +248,7 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
     algo, task, n_agents, seed = job
     th.set_num_threads(args.threads)
     model, timesteps_per_team_step = build(
-        algo, task, n_agents, args.n_envs, seed, args.quick, args.device, args.profile
+        algo, task, n_agents, args.n_envs, seed, args.quick, args.device, args.profile, not args.no_agent_id
     )
     start = time.perf_counter()
     model.learn(args.timesteps * timesteps_per_team_step)
@@ -254,6 +274,7 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
         train_seconds=train_seconds,
         device=args.device,
         profile=args.profile if algo in SOFT_AC_ALGOS else ("ppo_cpu" if algo in PPO_ALGOS else "-"),
+        **({"agent_id": not args.no_agent_id} if algo in SOFT_AC_ALGOS else {}),
         **metrics,
     )
 
@@ -302,7 +323,11 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
             lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
         lines.append("")
     seeds = sorted({row["seed"] for row in rows})
-    profiles = sorted({row.get("profile", "maac") for row in rows if row["algo"] in SOFT_AC_ALGOS})
+    profiles = sorted({
+        row.get("profile", "maac") + ("" if row.get("agent_id", False) else " (no agent ids)")
+        for row in rows
+        if row["algo"] in SOFT_AC_ALGOS
+    })
     timesteps = sorted({row["timesteps"] for row in rows})
     minutes = {
         algo: np.median([row["train_seconds"] for row in rows if row["algo"] == algo and row["N"] == 3]) / 60
@@ -395,6 +420,9 @@ def main() -> None:
     parser.add_argument(
         "--profile", choices=tuple(SOFT_AC_PROFILES), default="maac", help="settings of the MAHGAC/MAAC rows"
     )
+    parser.add_argument(
+        "--no-agent-id", action="store_true", help="MAHGAC/MAAC heads without one-hot agent ids"
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads per run")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (give each a core)")
@@ -440,7 +468,11 @@ def main() -> None:
         (r["algo"], r["task"], r["N"], r["seed"])
         for r in rows
         if r["timesteps"] == args.timesteps
-        and (r["algo"] not in SOFT_AC_ALGOS or r.get("profile", "maac") == args.profile)
+        and (
+            r["algo"] not in SOFT_AC_ALGOS
+            # rows from before the agent-id option were made without ids
+            or (r.get("profile", "maac"), r.get("agent_id", False)) == (args.profile, not args.no_agent_id)
+        )
     }
     if args.report and not rows:
         parser.error(f"--report: no rows in {json_path}")

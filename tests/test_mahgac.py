@@ -86,6 +86,22 @@ def test_actor_and_critic_shapes(cls, env_name, request):
     assert set(policy.observation_keys) <= set(env.observation_space.spaces)
 
 
+@pytest.mark.parametrize("cls", [MAHGAC, MAAC])
+@pytest.mark.parametrize("agent_id", [True, False])
+def test_agent_ids_let_the_shared_networks_tell_identical_agents_apart(cls, agent_id, flat_env):
+    policy_kwargs = {**SMALL_POLICIES[cls], "agent_id": agent_id}
+    model = small_model(cls, flat_env, policy_kwargs=policy_kwargs)
+    obs = model.policy.prepare_observations(to_tensors(flat_env.reset()))
+    # Every agent sees the same observation and takes the same action: only the id tells them apart.
+    obs["obs"] = obs["obs"][:, :1].expand_as(obs["obs"]).clone()
+    actions = th.zeros(2, 3, dtype=th.long)
+    with th.no_grad():
+        logits, q_values = model.policy.action_logits(obs), model.critic(obs, actions)
+    for values in (logits, q_values):
+        assert th.allclose(values[:, 0], values[:, 1]) != agent_id
+    assert model.policy._get_constructor_parameters()["agent_id"] == agent_id
+
+
 def test_critic_depends_on_the_other_agents_actions_not_on_its_own(graph_env):
     model = small_model(MAHGAC, graph_env)
     obs = model.policy.prepare_observations(to_tensors(graph_env.reset()))

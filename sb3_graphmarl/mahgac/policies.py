@@ -227,6 +227,19 @@ def state_action_nodes(obs: th.Tensor, actions: th.Tensor, alive: th.Tensor, n_a
     return th.cat([obs, one_hot], dim=-1)
 
 
+def with_agent_ids(features: th.Tensor, n_agent_ids: int) -> th.Tensor:
+    """``(B, N, F)`` features followed by each agent's one-hot id (unchanged when ``n_agent_ids`` is 0).
+
+    A parameter-shared network needs the id to give agents in the same situation different roles (as
+    pymarl's ``obs_agent_id`` and MAAC's separate per-agent networks do).
+    """
+    if n_agent_ids == 0:
+        return features
+    batch, n_agents = features.shape[:2]
+    ids = th.eye(n_agents, dtype=features.dtype, device=features.device).expand(batch, -1, -1)
+    return th.cat([features, ids], dim=-1)
+
+
 def others_visible(alive: th.Tensor) -> th.Tensor:
     """``(B, N, N)`` bool: query ``i`` sees agent ``j`` when ``j != i`` and ``j`` is alive."""
     n_agents = alive.shape[1]
@@ -254,6 +267,7 @@ class HGATCritic(nn.Module):
     :param entity_groups: group ids the entity graph can hold (default: all); with the teammate group
         they are the HGAT's groups (see :class:`~sb3_graphmarl.nn.hgat.HGAT`). Without an entity graph
         the only group is the teammates'.
+    :param n_agent_ids: append a one-hot agent id of this size to the Q head's input (0: none)
     """
 
     def __init__(
@@ -269,6 +283,7 @@ class HGATCritic(nn.Module):
         activation_fn: type[nn.Module] = nn.LeakyReLU,
         net_arch: list[int] | None = None,
         entity_groups: Sequence[int] | None = None,
+        n_agent_ids: int = 0,
     ) -> None:
         super().__init__()
         if not 0 < teammate_group < n_groups:
@@ -293,8 +308,9 @@ class HGATCritic(nn.Module):
             groups=groups,
         )
         self.node_wise = NodeWiseHGAT(self.hgat)
+        self.n_agent_ids = n_agent_ids
         self.q_head = nn.Sequential(
-            *create_mlp(self.hgat.output_dim, n_actions, net_arch or [hidden_dim], activation_fn)
+            *create_mlp(self.hgat.output_dim + n_agent_ids, n_actions, net_arch or [hidden_dim], activation_fn)
         )
 
     def forward(
@@ -329,10 +345,9 @@ class HGATCritic(nn.Module):
             private_mask,
             return_logit_penalty=return_logit_penalty,
         )
-        if not return_logit_penalty:
-            return self.q_head(output)
-        features, penalty = output
-        return self.q_head(features), penalty
+        features, penalty = output if return_logit_penalty else (output, None)
+        q_values = self.q_head(with_agent_ids(features, self.n_agent_ids))
+        return q_values if penalty is None else (q_values, penalty)
 
 
 class AttentionCritic(nn.Module):
@@ -346,6 +361,7 @@ class AttentionCritic(nn.Module):
     :param n_heads: attention heads; ``hidden_dim`` must be divisible by it
     :param activation_fn: non-linearity
     :param net_arch: hidden layers of the Q head
+    :param n_agent_ids: append a one-hot agent id of this size to the Q head's input (0: none)
     """
 
     def __init__(
@@ -356,6 +372,7 @@ class AttentionCritic(nn.Module):
         n_heads: int = 4,
         activation_fn: type[nn.Module] = nn.LeakyReLU,
         net_arch: list[int] | None = None,
+        n_agent_ids: int = 0,
     ) -> None:
         super().__init__()
         if hidden_dim % n_heads != 0:
@@ -366,8 +383,9 @@ class AttentionCritic(nn.Module):
         self.selector = nn.Linear(hidden_dim, hidden_dim, bias=False)
         self.key = nn.Linear(hidden_dim, hidden_dim, bias=False)
         self.value = nn.Sequential(nn.Linear(hidden_dim, hidden_dim), activation_fn())
+        self.n_agent_ids = n_agent_ids
         self.q_head = nn.Sequential(
-            *create_mlp(2 * hidden_dim, n_actions, net_arch or [hidden_dim], activation_fn)
+            *create_mlp(2 * hidden_dim + n_agent_ids, n_actions, net_arch or [hidden_dim], activation_fn)
         )
 
     def _heads(self, x: th.Tensor) -> th.Tensor:
@@ -394,7 +412,7 @@ class AttentionCritic(nn.Module):
         visible = others_visible(alive).unsqueeze(1)
         weights = masked_softmax(logits, visible)
         context = (weights @ value).transpose(1, 2).flatten(2)  # (B, N, d)
-        q_values = self.q_head(th.cat([states, context], dim=-1))
+        q_values = self.q_head(with_agent_ids(th.cat([states, context], dim=-1), self.n_agent_ids))
         if not return_logit_penalty:
             return q_values
         return q_values, logit_penalty(logits, visible, self.n_heads)
@@ -409,6 +427,7 @@ class SharedActor(nn.Module):
     :param n_actions: ``A``
     :param net_arch: hidden layers after the extractor
     :param activation_fn: their non-linearity
+    :param n_agent_ids: append a one-hot agent id of this size to the extracted features (0: none)
     """
 
     def __init__(
@@ -418,12 +437,14 @@ class SharedActor(nn.Module):
         n_actions: int,
         net_arch: list[int],
         activation_fn: type[nn.Module],
+        n_agent_ids: int = 0,
     ) -> None:
         super().__init__()
         self.features_extractor = features_extractor
         self.observation_keys = observation_keys
+        self.n_agent_ids = n_agent_ids
         self.head = nn.Sequential(
-            *create_mlp(features_extractor.features_dim, n_actions, net_arch, activation_fn)
+            *create_mlp(features_extractor.features_dim + n_agent_ids, n_actions, net_arch, activation_fn)
         )
 
     def raw_logits(self, obs: dict[str, th.Tensor]) -> th.Tensor:
@@ -433,7 +454,8 @@ class SharedActor(nn.Module):
         batch, n_agents = obs["obs"].shape[:2]
         # Agents become batch rows: the extractor sees one agent's observation per row (float, as SB3 feeds it).
         agent_obs = {key: obs[key].flatten(0, 1).float() for key in self.observation_keys}
-        return self.head(self.features_extractor(agent_obs)).view(batch, n_agents, -1)
+        features = self.features_extractor(agent_obs).view(batch, n_agents, -1)
+        return self.head(with_agent_ids(features, self.n_agent_ids))
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """:param obs: prepared joint observations (agent axis 1)
@@ -459,6 +481,8 @@ class MultiAgentSoftACPolicy(BasePolicy):
     :param critic_weight_decay: Adam weight decay of the critic
     :param optimizer_class: optimizer of actor and critic
     :param optimizer_kwargs: its kwargs
+    :param agent_id: give the shared actor and critic heads each agent's one-hot id, so that agents in the
+        same situation can take different roles (e.g. which slot of a formation to fill)
     """
 
     #: the actor's extractor when none is given
@@ -477,8 +501,10 @@ class MultiAgentSoftACPolicy(BasePolicy):
         critic_weight_decay: float = 1e-3,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        agent_id: bool = True,
     ) -> None:
         self.n_agents, self.obs_dim, self.n_actions = check_joint_spaces(observation_space, action_space)
+        self.agent_id = agent_id
         super().__init__(
             observation_space,
             action_space,
@@ -509,6 +535,11 @@ class MultiAgentSoftACPolicy(BasePolicy):
         """Per-agent observation space of the actor (its keys without the agent axis)."""
         return agent_observation_space(self.observation_space, self.actor_observation_keys)  # type: ignore[arg-type]
 
+    @property
+    def n_agent_ids(self) -> int:
+        """Width of the one-hot agent id the heads read (0 without ``agent_id``)."""
+        return self.n_agents if self.agent_id else 0
+
     def make_actor_extractor(self) -> BaseFeaturesExtractor:
         """:return: the actor's per-agent features extractor"""
         return self.features_extractor_class(self.agent_observation_space(), **self.features_extractor_kwargs)
@@ -526,6 +557,7 @@ class MultiAgentSoftACPolicy(BasePolicy):
             self.n_actions,
             self.net_arch,
             self.activation_fn,
+            self.n_agent_ids,
         )
         self.critic = self.make_critic()
         self.actor_target = copy.deepcopy(self.actor)
@@ -597,6 +629,7 @@ class MultiAgentSoftACPolicy(BasePolicy):
             critic_weight_decay=self.critic_weight_decay,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
+            agent_id=self.agent_id,
         )
         data.pop("normalize_images", None)
         return data
@@ -633,7 +666,7 @@ class MAHGACPolicy(MultiAgentSoftACPolicy):
         return self.features_extractor_class(self.agent_observation_space(), **kwargs)
 
     def make_critic(self) -> nn.Module:
-        kwargs: dict[str, Any] = {"activation_fn": self.activation_fn}
+        kwargs: dict[str, Any] = {"activation_fn": self.activation_fn, "n_agent_ids": self.n_agent_ids}
         if self.has_entity_graph:
             kwargs["entity_dim"] = self.observation_space["entities"].shape[-1]  # type: ignore[index]
             kwargs["entity_groups"] = fixed_group_ids(self.observation_space["entity_group"])  # type: ignore[index]
@@ -672,6 +705,6 @@ class MAACPolicy(MultiAgentSoftACPolicy):
         )
 
     def make_critic(self) -> nn.Module:
-        kwargs: dict[str, Any] = {"activation_fn": self.activation_fn}
+        kwargs: dict[str, Any] = {"activation_fn": self.activation_fn, "n_agent_ids": self.n_agent_ids}
         kwargs.update(self.critic_kwargs)
         return AttentionCritic(self.obs_dim, self.n_actions, **kwargs)
