@@ -52,6 +52,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_graphmarl.common.hgat_policy import HGATPolicy
+from sb3_graphmarl.common.joint_layout import random_available_actions
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
 from sb3_graphmarl.mahgac.maac import MAAC
 from sb3_graphmarl.mahgac.mahgac import MAHGAC
@@ -159,9 +160,7 @@ class RandomTeam:
         return self.env
 
     def predict(self, observation: dict[str, np.ndarray], deterministic: bool = False) -> tuple[np.ndarray, None]:
-        mask = np.asarray(observation["action_mask"], dtype=bool)
-        # argmax of uniform scores over the available actions is a uniform choice among them
-        return np.argmax(self.rng.random(mask.shape) * mask, axis=-1), None
+        return random_available_actions(np.asarray(observation["action_mask"], dtype=bool), self.rng), None
 
 
 def build(

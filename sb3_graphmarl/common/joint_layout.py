@@ -13,7 +13,17 @@ import numpy as np
 from graphmarl_envs.joint import CORE_KEYS as JOINT_KEYS
 from gymnasium import spaces
 
-__all__ = ["JOINT_KEYS", "check_joint_spaces", "prepare_joint_env"]
+__all__ = ["JOINT_KEYS", "check_joint_spaces", "prepare_joint_env", "random_available_actions"]
+
+
+def random_available_actions(action_mask: np.ndarray, rng: Any = np.random) -> np.ndarray:
+    """One uniformly random available action per agent: ``(..., A)`` masks -> ``(...)`` actions.
+
+    :param action_mask: 0/1 or bool, 1 where an action is available
+    :param rng: a ``np.random.Generator`` or the ``np.random`` module (SB3's seeded global stream)
+    """
+    # argmax of uniform scores over the available actions is a uniform choice among them
+    return (rng.random(np.shape(action_mask)) * action_mask).argmax(axis=-1)
 
 
 def _hint(learner: str) -> str:

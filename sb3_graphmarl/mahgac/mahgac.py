@@ -37,7 +37,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
 
-from sb3_graphmarl.common.joint_layout import prepare_joint_env
+from sb3_graphmarl.common.joint_layout import prepare_joint_env, random_available_actions
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer, JointReplayBufferSamples
 from sb3_graphmarl.mahgac.policies import MAHGACPolicy, MultiAgentSoftACPolicy, mask_logits
 
@@ -271,9 +271,7 @@ class MAHGAC(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Before ``learning_starts``, uniformly random **available** actions; then the stochastic policy."""
         if self.num_timesteps < learning_starts:
-            masks = np.asarray(self._last_obs["action_mask"]).astype(bool)  # type: ignore[index]
-            # argmax of uniform scores over the available actions is a uniform choice among them.
-            actions = np.argmax(np.random.random(masks.shape) * masks, axis=-1)
+            actions = random_available_actions(np.asarray(self._last_obs["action_mask"]).astype(bool))  # type: ignore[index]
         else:
             actions, _ = self.predict(self._last_obs, deterministic=False)  # type: ignore[arg-type]
         return actions, actions

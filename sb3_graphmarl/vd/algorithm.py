@@ -28,7 +28,7 @@ from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, configure_logger
 
-from sb3_graphmarl.common.joint_layout import check_joint_spaces, prepare_joint_env
+from sb3_graphmarl.common.joint_layout import check_joint_spaces, prepare_joint_env, random_available_actions
 from sb3_graphmarl.vd.buffers import VD_LEARNERS, EpisodeBatch, EpisodeReplayBuffer
 from sb3_graphmarl.vd.policies import GraphPolicy, GraphPolicyState, masked_argmax
 
@@ -293,9 +293,7 @@ class ValueDecomposition(OffPolicyAlgorithm):
         """Replace each agent's action, with probability ``exploration_rate``, by a uniform available one."""
         if exploration_rate <= 0.0:
             return actions
-        # argmax of uniform noise on the available actions is uniform among them.
-        noise = np.random.random_sample(action_mask.shape) * action_mask
-        random_actions = noise.argmax(axis=-1)
+        random_actions = random_available_actions(action_mask)
         explore = np.random.random_sample(actions.shape) < exploration_rate
         return np.where(explore, random_actions, actions)
 
