@@ -3,8 +3,9 @@
 Measures, on the chosen device:
 
 * the time of one update (``train(gradient_steps=1, batch_size=32)``) of QMIX, DICG, GACG and G2ACG
-  on 3s5z, after filling the replay with random-policy episodes (median of ``--repeats`` calls);
-* end-to-end training throughput (env steps per second, updates included) of QMIX on 8m with 8 worlds;
+  on 3s5z, after filling the replay with random-policy episodes (median of 5 calls);
+* end-to-end training throughput (env steps per second, updates included) of QMIX on 8m with 8 worlds
+  (median of 5 consecutive parts of one run);
 * replay memory: bytes per stored episode and the projection to a full 5000-episode 3s5z buffer,
   and the process's peak resident memory.
 
@@ -64,19 +65,30 @@ def update_times(
     }
 
 
-def training_throughput(map_name: str, n_envs: int, total_timesteps: int, device: str) -> dict:
-    """End-to-end QMIX training (one update per round of ``n_envs`` finished episodes)."""
+def training_throughput(
+    map_name: str, n_envs: int, total_timesteps: int, segments: int, device: str
+) -> dict:
+    """End-to-end QMIX training (one update per round of ``n_envs`` finished episodes).
+
+    The run is timed in ``segments`` consecutive parts; the median part is the reported rate, so one
+    slow stretch of a noisy machine does not set the figure.
+    """
     env = make_joint_vec_env(map_name, n_envs=n_envs, seed=0)
     model = QMIX("GraphPolicy", env, seed=0, batch_size=32, device=device)
     model.learn(total_timesteps=2_000)  # fills the first batch and compiles the simulator
-    start, cpu_start, steps_before = time.perf_counter(), time.process_time(), model.num_timesteps
-    model.learn(total_timesteps=total_timesteps, reset_num_timesteps=False)
-    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    rates, cpu_rates = [], []
+    for _ in range(segments):
+        start, cpu_start, steps_before = time.perf_counter(), time.process_time(), model.num_timesteps
+        model.learn(total_timesteps=total_timesteps // segments, reset_num_timesteps=False)
+        steps = model.num_timesteps - steps_before
+        rates.append(steps / (time.perf_counter() - start))
+        cpu_rates.append(steps / (time.process_time() - cpu_start))
     return {
-        "env_steps_per_s": (model.num_timesteps - steps_before) / seconds,
-        "env_steps_per_cpu_s": (model.num_timesteps - steps_before) / cpu_seconds,
+        "env_steps_per_s": float(np.median(rates)),
+        "env_steps_per_s_segments": rates,
+        "env_steps_per_cpu_s": float(np.median(cpu_rates)),
         "updates": model._n_updates,
-        "env_steps": model.num_timesteps - steps_before,
+        "env_steps": model.num_timesteps,
     }
 
 
@@ -116,7 +128,7 @@ def main() -> None:
             "update time relative to QMIX:",
             {k: round(v["relative_to_qmix"], 2) for k, v in results["updates_3s5z"].items()},
         )
-    results["training_8m_8_worlds"] = training_throughput("8m", 8, train_steps, args.device)
+    results["training_8m_8_worlds"] = training_throughput("8m", 8, train_steps, repeats, args.device)
     row = results["training_8m_8_worlds"]
     print(
         f"QMIX end-to-end training on 8m, 8 worlds: {row['env_steps_per_s']:.0f} env steps/s "
