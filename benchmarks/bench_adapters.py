@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from graphmarl_envs.registry import make_batched
 
+from sb3_graphmarl.common.joint_layout import random_available_actions
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
 
 
@@ -48,11 +49,6 @@ class EnvTimer:
                     self.seconds += time.perf_counter() - start
 
             setattr(env, name, timed)
-
-
-def random_masked_actions(masks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One uniformly random available action per agent: masks ``(..., A)`` -> ``(...)``."""
-    return (rng.random(masks.shape) * masks).argmax(axis=-1)
 
 
 class Loop:
@@ -121,13 +117,13 @@ def bench_batched(map_name: str, n_worlds: int, steps: int, rounds: int) -> dict
     shared.reset()
     masks_shape = (n_worlds, raw.n_agents, raw.n_actions)
     loops = {
-        "raw": Loop(lambda: random_masked_actions(view[0].action_mask, rng), raw_step, raw_timer),
+        "raw": Loop(lambda: random_available_actions(view[0].action_mask, rng), raw_step, raw_timer),
         "joint": Loop(
-            lambda: random_masked_actions(joint.action_masks().reshape(masks_shape), rng),
+            lambda: random_available_actions(joint.action_masks().reshape(masks_shape), rng),
             joint.step,
             joint_timer,
         ),
-        "shared": Loop(lambda: random_masked_actions(shared.action_masks(), rng), shared.step, shared_timer),
+        "shared": Loop(lambda: random_available_actions(shared.action_masks(), rng), shared.step, shared_timer),
     }
     return measure(f"{map_name} x{n_worlds}", n_worlds, steps, rounds, loops)
 
@@ -159,11 +155,11 @@ def bench_simple_spread(n_envs: int, steps: int, rounds: int) -> dict:
     loops = {
         "raw": Loop(lambda: rng.integers(0, 5, size=(n_envs, 3)), raw_step, raw_timer),
         "joint": Loop(
-            lambda: random_masked_actions(joint.action_masks().reshape(n_envs, 3, 5), rng),
+            lambda: random_available_actions(joint.action_masks().reshape(n_envs, 3, 5), rng),
             joint.step,
             joint_timer,
         ),
-        "shared": Loop(lambda: random_masked_actions(shared.action_masks(), rng), shared.step, shared_timer),
+        "shared": Loop(lambda: random_available_actions(shared.action_masks(), rng), shared.step, shared_timer),
     }
     return measure(f"mpe2 simple_spread x{n_envs}", n_envs, steps, rounds, loops)
 

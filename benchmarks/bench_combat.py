@@ -24,12 +24,10 @@ import numpy as np
 from graphmarl_envs import combat_v0
 from graphmarl_envs.combat.batched import CombatBatch
 
+from sb3_graphmarl.common.joint_layout import random_available_actions
+
 MAPS = ["2s3z", "3s5z", "8m", "8m_vs_9m"]
 BATCHES = [1, 16, 64, 256]
-
-
-def random_legal(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    return (rng.random(mask.shape) * mask).argmax(-1)
 
 
 def time_parallel_env(map_name: str, seconds: float) -> float:
@@ -38,7 +36,7 @@ def time_parallel_env(map_name: str, seconds: float) -> float:
     rng = np.random.default_rng(0)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        actions = {a: int(random_legal(o["action_mask"], rng)) for a, o in obs.items() if a in env.agents}
+        actions = {a: int(random_available_actions(o["action_mask"], rng)) for a, o in obs.items() if a in env.agents}
         obs, *_ = env.step(actions)
         n += 1
         if not env.agents:
@@ -52,7 +50,7 @@ def time_batched(map_name: str, num_worlds: int, seconds: float) -> float:
     rng = np.random.default_rng(0)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        step = env.step(random_legal(view.action_mask, rng))
+        step = env.step(random_available_actions(view.action_mask, rng))
         n += 1
         done = np.flatnonzero(step.terminated | step.truncated)
         view = env.reset(world_ids=done) if done.size else step

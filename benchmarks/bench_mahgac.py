@@ -38,7 +38,6 @@ import concurrent.futures
 import json
 import math
 import multiprocessing
-import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -51,6 +50,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_graphmarl.common.atomic import write_text_atomically
 from sb3_graphmarl.common.hgat_policy import HGATPolicy
 from sb3_graphmarl.common.joint_layout import random_available_actions
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
@@ -488,17 +488,11 @@ def main() -> None:
                 f"R={row['mean_team_return']:7.2f}  train {row['train_seconds']:7.1f}s",
                 flush=True,
             )
-            write_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
+            write_text_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
     algos = [algo for algo in ALGOS if any(row["algo"] == algo for row in rows)]
-    write_atomically(md_path, markdown(rows, algos))
+    write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))
     print(md_path.read_text())
-
-
-def write_atomically(path: Path, text: str) -> None:
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
 
 if __name__ == "__main__":
     main()

@@ -37,6 +37,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
 
+from sb3_graphmarl.common.atomic import AtomicSaveMixin
 from sb3_graphmarl.common.joint_layout import prepare_joint_env, random_available_actions
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer, JointReplayBufferSamples
 from sb3_graphmarl.mahgac.policies import MAHGACPolicy, MultiAgentSoftACPolicy, mask_logits
@@ -79,7 +80,7 @@ def masked_mean(values: th.Tensor, weights: th.Tensor) -> th.Tensor:
     return (values * weights).sum() / weights.sum().clamp(min=1.0)
 
 
-class MAHGAC(OffPolicyAlgorithm):
+class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
     """Multi-agent hierarchical graph attention soft actor-critic (see the module docstring).
 
     Defaults follow MAAC's published training script (the paper gives no MAHGAC hyperparameters): Adam

@@ -28,6 +28,7 @@ from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, configure_logger
 
+from sb3_graphmarl.common.atomic import AtomicSaveMixin
 from sb3_graphmarl.common.joint_layout import check_joint_spaces, prepare_joint_env, random_available_actions
 from sb3_graphmarl.vd.buffers import VD_LEARNERS, EpisodeBatch, EpisodeReplayBuffer
 from sb3_graphmarl.vd.policies import GraphPolicy, GraphPolicyState, masked_argmax
@@ -71,7 +72,7 @@ def td_lambda_targets(
     return returns
 
 
-class ValueDecomposition(OffPolicyAlgorithm):
+class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
     """Value-decomposition Q-learning with recurrent agents, a graph-message module and a mixer.
 
     The defaults are the profile of the GACG repository / pymarl (see ``sb3_graphmarl.vd.presets``).

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sb3_graphmarl.common.atomic import write_text_atomically
+
 PAPER_MAPS = ("2s3z", "3s5z", "8m", "8m_vs_9m")
 VD_ALGOS = ("qmix", "dicg", "gacg", "g2acg")
 NO_EVALUATION = dict(win_rate="", mean_return="", timesteps="")
@@ -103,10 +105,7 @@ def _run_one(algo: str, env: str, seed: int, command: list[str], log_folder: str
     if completed.returncode != 0:
         print(completed.stderr[-2000:], file=sys.stderr)
     elif folder:
-        temporary = os.path.join(folder, ROW_FILE + ".tmp")
-        with open(temporary, "w") as handle:
-            json.dump(row, handle, indent=1)
-        os.replace(temporary, os.path.join(folder, ROW_FILE))
+        write_text_atomically(os.path.join(folder, ROW_FILE), json.dumps(row, indent=1))
     return row
 
 

@@ -1,0 +1,86 @@
+"""Atomic file writes: a crash or an error while saving never leaves a half-written file in place.
+
+Everything is written to a temporary file beside the destination and renamed over it (``os.replace``,
+atomic on POSIX and Windows), so the destination holds either the old complete file or the new one.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pathlib
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+
+def with_default_suffix(path: str | os.PathLike[str], suffix: str) -> pathlib.Path:
+    """``path`` with ``.suffix`` appended when it has none: where SB3's ``save`` puts a file.
+
+    :param path: destination as given by the user
+    :param suffix: extension without the dot (``"zip"``, ``"pkl"``)
+    """
+    path = pathlib.Path(path)
+    return path if path.suffix else pathlib.Path(f"{path}.{suffix}")
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
+    """Yield a temporary path beside ``path``; when the block succeeds, rename it to ``path``.
+
+    If the block raises, the temporary file is removed and ``path`` is left as it was. Missing parent
+    folders are created.
+
+    :param path: the destination file
+    """
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"cannot save to {str(path)!r}: it is a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # The ".tmp" suffix keeps SB3's writers from appending their own extension to the temporary name.
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        yield temporary
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def write_text_atomically(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename.
+
+    :param path: the destination file
+    :param text: its new content
+    """
+    with atomic_path(path) as temporary:
+        temporary.write_text(text)
+
+
+class AtomicSaveMixin:
+    """``save`` and ``save_replay_buffer`` of an SB3 algorithm, made atomic for file-system paths.
+
+    Put it before the SB3 base class: ``class MyAlgorithm(AtomicSaveMixin, OffPolicyAlgorithm)``. A path
+    without an extension gets SB3's (``.zip`` for models, ``.pkl`` for replay buffers); open file objects
+    are passed through unchanged.
+    """
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        parent: Any = super()  # the SB3 algorithm class after this mixin
+        if isinstance(path, io.BufferedIOBase):
+            parent.save(path, exclude, include)
+            return
+        with atomic_path(with_default_suffix(path, "zip")) as temporary:
+            parent.save(temporary, exclude, include)
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        parent: Any = super()
+        if isinstance(path, io.BufferedIOBase):
+            parent.save_replay_buffer(path)
+            return
+        with atomic_path(with_default_suffix(path, "pkl")) as temporary:
+            parent.save_replay_buffer(temporary)
