@@ -1,4 +1,5 @@
-"""The check every team learner makes of its env: the joint multi-agent layout, one VecEnv slot per team.
+"""The joint multi-agent layout, one VecEnv slot per team: the check every team learner makes of its env,
+and the helpers on its agent axis (random available actions, one-hot agent ids).
 
 That layout (built by :func:`sb3_graphmarl.make_joint_vec_env`) is a ``Dict`` observation with
 ``obs (N, obs_dim)``, ``state (state_dim,)``, ``action_mask (N, A)``, ``alive (N,)`` (and possibly
@@ -10,10 +11,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch as th
 from graphmarl_envs.joint import CORE_KEYS as JOINT_KEYS
 from gymnasium import spaces
 
-__all__ = ["JOINT_KEYS", "check_joint_spaces", "prepare_joint_env", "random_available_actions"]
+__all__ = ["JOINT_KEYS", "check_joint_spaces", "prepare_joint_env", "random_available_actions", "with_agent_ids"]
 
 
 def random_available_actions(action_mask: np.ndarray, rng: Any = np.random) -> np.ndarray:
@@ -24,6 +26,19 @@ def random_available_actions(action_mask: np.ndarray, rng: Any = np.random) -> n
     """
     # argmax of uniform scores over the available actions is a uniform choice among them
     return (rng.random(np.shape(action_mask)) * action_mask).argmax(axis=-1)
+
+
+def with_agent_ids(features: th.Tensor, n_agent_ids: int) -> th.Tensor:
+    """``(..., N, F)`` features followed by each agent's one-hot id (unchanged when ``n_agent_ids`` is 0).
+
+    A parameter-shared network needs the id to give agents in the same situation different roles (as
+    pymarl's ``obs_agent_id`` and MAAC's separate per-agent networks do).
+    """
+    if n_agent_ids == 0:
+        return features
+    n_agents = features.shape[-2]
+    ids = th.eye(n_agents, dtype=features.dtype, device=features.device).expand(*features.shape[:-2], -1, -1)
+    return th.cat([features, ids], dim=-1)
 
 
 def _hint(learner: str) -> str:

@@ -33,7 +33,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_graphmarl.common.extractors import GlobalStateExtractor, HGATExtractor, fixed_group_ids
-from sb3_graphmarl.common.joint_layout import check_joint_spaces as check_joint_layout
+from sb3_graphmarl.common.joint_layout import check_joint_spaces as check_joint_layout, with_agent_ids
 from sb3_graphmarl.nn.graph import masked_softmax
 from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear
 
@@ -225,19 +225,6 @@ def state_action_nodes(obs: th.Tensor, actions: th.Tensor, alive: th.Tensor, n_a
     """
     one_hot = F.one_hot(actions.long(), n_actions).to(obs.dtype) * alive.unsqueeze(-1).to(obs.dtype)
     return th.cat([obs, one_hot], dim=-1)
-
-
-def with_agent_ids(features: th.Tensor, n_agent_ids: int) -> th.Tensor:
-    """``(B, N, F)`` features followed by each agent's one-hot id (unchanged when ``n_agent_ids`` is 0).
-
-    A parameter-shared network needs the id to give agents in the same situation different roles (as
-    pymarl's ``obs_agent_id`` and MAAC's separate per-agent networks do).
-    """
-    if n_agent_ids == 0:
-        return features
-    batch, n_agents = features.shape[:2]
-    ids = th.eye(n_agents, dtype=features.dtype, device=features.device).expand(batch, -1, -1)
-    return th.cat([features, ids], dim=-1)
 
 
 def others_visible(alive: th.Tensor) -> th.Tensor:

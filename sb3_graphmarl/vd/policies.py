@@ -21,7 +21,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_graphmarl.common.joint_layout import check_joint_spaces
+from sb3_graphmarl.common.joint_layout import check_joint_spaces, with_agent_ids
 from sb3_graphmarl.nn.base import CoordinationModule, CoordinationOutput
 from sb3_graphmarl.vd.buffers import VD_LEARNERS
 
@@ -143,9 +143,7 @@ class GraphQNetwork(nn.Module):
         parts = [obs]
         if self.obs_last_action:
             parts.append(one_hot_or_zero(last_actions, self.n_actions))
-        if self.obs_agent_id:
-            parts.append(th.eye(self.n_agents, device=obs.device).expand(*obs.shape[:2], -1, -1))
-        return th.cat(parts, dim=-1)
+        return with_agent_ids(th.cat(parts, dim=-1), self.n_agents if self.obs_agent_id else 0)
 
     def coordination_features(self, obs: th.Tensor, base_inputs: th.Tensor) -> th.Tensor:
         """What the coordination module reads (see ``coordination_input``)."""
