@@ -494,6 +494,19 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
         run_suite(suite, str(tmp_path), extra_args=[*train_args, "--eval-episodes", "3"], resume=True)
 
 
+def test_benchmark_curves_leave_out_interrupted_attempts(tmp_path):
+    logs = tmp_path / "seed_0"
+    _fake_run(logs, "qmix", "graphmarl-Combat-3m-v0", 1, np.array([0.0, 0.25]))  # killed after two evaluations
+    _fake_run(logs, "qmix", "graphmarl-Combat-3m-v0", 2, np.array([0.0, 0.25, 0.5, 1.0]))  # the resumed run
+    finished = str(logs / "qmix" / "graphmarl-Combat-3m-v0_2")
+    rows = [{"status": "ok", "run_folder": finished}, {"status": "failed (1)", "run_folder": ""}]
+    (run,) = benchmark.finished_runs(rows)
+    assert run.timesteps[-1] == 4000
+    # All readable runs of the log folder, as `plot` reads them, would end the common curve at 2000 steps.
+    assert curve_table(load_runs([str(logs)]), "win")[-1]["timestep"] == 2000
+    assert curve_table([run], "win")[-1]["timestep"] == 4000
+
+
 # ------------------------------------------------------------------------------------------- tune
 def test_tune_two_workers_share_one_journal_storage(tmp_path):
     storage = tmp_path / "study.log"

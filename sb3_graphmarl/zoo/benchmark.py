@@ -24,10 +24,14 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sb3_graphmarl.common.atomic import write_text_atomically
+
+if TYPE_CHECKING:
+    from sb3_graphmarl.zoo.plot import Run
 
 PAPER_MAPS = ("2s3z", "3s5z", "8m", "8m_vs_9m")
 VD_ALGOS = ("qmix", "dicg", "gacg", "g2acg")
@@ -109,6 +113,18 @@ def _run_one(algo: str, env: str, seed: int, command: list[str], log_folder: str
     return row
 
 
+def finished_runs(rows: Sequence[dict]) -> list[Run]:
+    """The learning curves of the rows' finished runs.
+
+    Only the run folder each row names: an interrupted attempt left in the log folder (a run killed
+    before ``--resume`` trained it again) would otherwise join its group and cut the curves short.
+    """
+    from sb3_graphmarl.zoo.plot import load_run
+
+    runs = (load_run(row["run_folder"]) for row in rows if row.get("status") == "ok" and row.get("run_folder"))
+    return [run for run in runs if run is not None]
+
+
 def _display_command(command: Sequence[str]) -> str:
     return shlex.join(["python", *command[1:]])
 
@@ -173,7 +189,7 @@ def run_suite(
 
 def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, object]]:
     """``python -m sb3_graphmarl.zoo benchmark --suite small --jobs 2 -f bench_logs -o results``."""
-    from sb3_graphmarl.zoo.plot import curve_table, load_runs, plot_learning_curves, write_csv
+    from sb3_graphmarl.zoo.plot import curve_table, plot_learning_curves, write_csv
 
     parser = argparse.ArgumentParser(prog="python -m sb3_graphmarl.zoo benchmark", description=__doc__.split("\n")[0])
     parser.add_argument("--suite", default="smoke", choices=sorted(SUITES))
@@ -210,7 +226,7 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     with open(f"{args.output}.md", "w") as handle:
         handle.write(f"Suite `{args.suite}`: {suite}\n\n" + markdown_table(rows))
     print(f"results: {args.output}.md, {args.output}.csv")
-    runs = load_runs(sorted(glob.glob(os.path.join(args.log_folder, "seed_*"))), suite.algos, suite.envs)
+    runs = finished_runs(rows)
     if runs:
         metric = plot_learning_curves(runs, f"{args.output}.png")
         write_csv(curve_table(runs, metric), f"{args.output}_curves.csv")
