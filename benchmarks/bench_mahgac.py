@@ -80,7 +80,8 @@ SOFT_AC_PROFILES: dict[str, dict[str, Any]] = {
         "reward_scaling": True,
     },
     # A CPU budget of about 1e5 team steps: one update of batch 256 per vector step (12 team steps), faster
-    # targets (tau 0.005) and the PPO rows' discount 0.95. A quarter of MAAC's samples per team step.
+    # targets (tau 0.005) and the PPO rows' discount 0.95: twice MAAC's updates per team step, each a quarter
+    # of its batch, so half its samples per team step (21 against 43).
     "cpu": {
         "learning_rate": 1e-3,
         "buffer_size": 200_000,
@@ -94,6 +95,8 @@ SOFT_AC_PROFILES: dict[str, dict[str, Any]] = {
         "reward_scaling": True,
     },
 }
+# The cpu profile with four gradient steps per vector step: 85 samples per team step, twice MAAC's.
+SOFT_AC_PROFILES["cpu_x4"] = {**SOFT_AC_PROFILES["cpu"], "gradient_steps": 4}
 
 
 def soft_ac_kwargs(profile: str, quick: bool) -> dict[str, Any]:
@@ -295,10 +298,32 @@ def cell_statistics(rows: Sequence[dict[str, Any]], key: str) -> tuple[float, fl
     return float(np.mean(values)), float(np.std(values)), len(values)
 
 
+def soft_ac_variant(row: dict[str, Any]) -> str:
+    """The settings of a MAHGAC/MAAC row: its profile and whether its heads read agent ids."""
+    # rows from before the agent-id option were made without ids
+    return row.get("profile", "maac") + (", ids" if row.get("agent_id", False) else ", no ids")
+
+
+def column_label(row: dict[str, Any], variants: int) -> str:
+    """The table column of ``row``: its algorithm, with its soft-AC settings when a study has several."""
+    if row["algo"] in SOFT_AC_ALGOS and variants > 1:
+        return f"{row['algo']} ({soft_ac_variant(row)})"
+    return row["algo"]
+
+
+def column_labels(rows: Sequence[dict[str, Any]]) -> tuple[list[str], int]:
+    """The columns of a study, in :data:`ALGOS` order, and how many soft-AC variants it holds."""
+    variants = len({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
+    labels = {column_label(row, variants): ALGOS.index(row["algo"]) for row in rows}
+    return sorted(labels, key=lambda label: (labels[label], label)), variants
+
+
 def group_cells(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, int, str], list[dict[str, Any]]]:
+    """Rows by ``(task, N, column label)``."""
+    variants = column_labels(rows)[1]
     cells: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
     for row in rows:
-        cells.setdefault((row["task"], row["N"], row["algo"]), []).append(row)
+        cells.setdefault((row["task"], row["N"], column_label(row, variants)), []).append(row)
     return cells
 
 
@@ -308,7 +333,8 @@ def table_rows(rows: Sequence[dict[str, Any]]) -> list[tuple[str, int]]:
 
 
 def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
-    """One table per metric: a row per (task, N), a column per algorithm, mean ± std over seeds."""
+    """One table per metric: a row per (task, N), a column per algorithm (per soft-AC setting when a study
+    has several, see :func:`column_labels`), mean ± std over seeds."""
     cells = group_cells(rows)
     lines: list[str] = []
     for key, title, scale in METRICS:
@@ -322,21 +348,18 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
             lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
         lines.append("")
     seeds = sorted({row["seed"] for row in rows})
-    profiles = sorted({
-        row.get("profile", "maac") + ("" if row.get("agent_id", False) else " (no agent ids)")
-        for row in rows
-        if row["algo"] in SOFT_AC_ALGOS
-    })
+    profiles = sorted({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
     timesteps = sorted({row["timesteps"] for row in rows})
     minutes = {
-        algo: np.median([row["train_seconds"] for row in rows if row["algo"] == algo and row["N"] == 3]) / 60
-        for algo in algos
-        if any(row["algo"] == algo and row["N"] == 3 for row in rows)
+        label: np.median([row["train_seconds"] for (_, n, column), cell in cells.items() if column == label and n == 3
+                          for row in cell]) / 60
+        for label in algos
+        if any(column == label and n == 3 for _, n, column in cells)
     }
     lines += [
         f"Seeds {seeds}; team steps per run {timesteps}; device {rows[0]['device'] if rows else '-'}; "
         f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds; "
-        f"soft actor-critic profile {', '.join(profiles) or '-'}.",
+        f"soft actor-critic settings {'; '.join(profiles) or '-'}.",
         "Median training minutes per run at N = 3: "
         + ", ".join(f"{algo} {value:.1f}" for algo, value in minutes.items()),
     ]
@@ -489,7 +512,7 @@ def main() -> None:
                 flush=True,
             )
             write_text_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
-    algos = [algo for algo in ALGOS if any(row["algo"] == algo for row in rows)]
+    algos = column_labels(rows)[0]
     write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))
     print(md_path.read_text())
