@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 from pathlib import Path
 
@@ -492,6 +493,19 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
     # Another command (here: more test episodes) is a different run, so it trains.
     with pytest.raises(AssertionError, match="trained again"):
         run_suite(suite, str(tmp_path), extra_args=[*train_args, "--eval-episodes", "3"], resume=True)
+
+
+def test_benchmark_command_writes_table_win_and_return_curves(tmp_path):
+    train_args = "--eval-freq 150 --eval-episodes 2 --n-eval-envs 2 -params batch_size:2"
+    (row,) = benchmark.benchmark_command([
+        "--suite", "smoke", "--algos", "qmix", "--envs", TINY_ENV, "-n", "300", "--train-args", train_args,
+        "-f", str(tmp_path / "logs"), "-o", str(tmp_path / "table"),
+    ])
+    assert row["status"] == "ok"
+    for name in ("table.md", "table.csv", "table.png", "table_curves.csv", "table_return.png", "table_return_curves.csv"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    returns = list(csv.DictReader(open(tmp_path / "table_return_curves.csv")))
+    assert [int(r["timestep"]) for r in returns] == [150, 300]
 
 
 def test_benchmark_curves_leave_out_interrupted_attempts(tmp_path):

@@ -231,4 +231,8 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
         metric = plot_learning_curves(runs, f"{args.output}.png")
         write_csv(curve_table(runs, metric), f"{args.output}_curves.csv")
         print(f"learning curves: {args.output}.png")
+        if metric == "win":  # returns too: they separate methods long before any wins do
+            plot_learning_curves(runs, f"{args.output}_return.png", metric="return")
+            write_csv(curve_table(runs, "return"), f"{args.output}_return_curves.csv")
+            print(f"return curves: {args.output}_return.png")
     return rows
