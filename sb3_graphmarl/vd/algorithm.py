@@ -502,7 +502,7 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
         loss = td_loss + coordination.aux_loss
         diagnostics = {
             "td_loss": td_loss.item(),
-            "aux_loss": float(coordination.aux_loss),
+            "aux_loss": float(coordination.aux_loss.detach()),
             "td_error_abs": (td_error.abs().sum() / n_filled).item(),
             "q_taken_mean": ((q_total * batch.filled).sum() / n_filled).item(),
             "target_mean": ((targets * batch.filled).sum() / n_filled).item(),
