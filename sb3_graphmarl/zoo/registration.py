@@ -30,16 +30,19 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
+from sb3_graphmarl.common.atomic import AtomicSaveMixin
 from sb3_graphmarl.common.hgat_policy import HGATPolicy
 from sb3_graphmarl.mahgac import MAAC, MAHGAC
 from sb3_graphmarl.vd.algorithm import DICG, G2ACG, GACG, QMIX
 
 
-class HGATPPO(PPO):
-    """SB3's PPO, unchanged, with ``"HGATPolicy"`` among its policy names (so a hyperparameter file can name it).
+class HGATPPO(AtomicSaveMixin, PPO):
+    """SB3's PPO with ``"HGATPolicy"`` among its policy names (so a hyperparameter file can name it) and
+    atomic ``save`` (models saved by it load with ``PPO.load`` too).
 
-    Trained on the shared layout it is HGAT-PPO: one HGAT actor shared by all agents, and a centralised
-    critic where the observation carries the team state (see :class:`~sb3_graphmarl.common.hgat_policy.HGATPolicy`).
+    Trained on the shared layout with ``HGATPolicy`` it is HGAT-PPO: one HGAT actor shared by all agents,
+    and a centralised critic where the observation carries the team state (see
+    :class:`~sb3_graphmarl.common.hgat_policy.HGATPolicy`); with ``MlpPolicy`` it is the MLP-PPO baseline.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**PPO.policy_aliases, "HGATPolicy": HGATPolicy}
@@ -48,7 +51,7 @@ class HGATPPO(PPO):
 #: Short names (as on the command line and in ``zoo/<name>.yml``) of the algorithms the zoo trains.
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {
     "qmix": QMIX, "dicg": DICG, "gacg": GACG, "g2acg": G2ACG, "mahgac": MAHGAC, "maac": MAAC,
-    "ppo_hgat": HGATPPO, "ppo_mlp": PPO,
+    "ppo_hgat": HGATPPO, "ppo_mlp": HGATPPO,
 }
 
 #: Algorithms trained on the shared layout (one VecEnv slot per agent); the others use the joint layout.
