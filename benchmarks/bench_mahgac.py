@@ -311,16 +311,21 @@ def column_label(row: dict[str, Any], variants: int) -> str:
     return row["algo"]
 
 
-def column_labels(rows: Sequence[dict[str, Any]]) -> tuple[list[str], int]:
-    """The columns of a study, in :data:`ALGOS` order, and how many soft-AC variants it holds."""
-    variants = len({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
+def count_variants(rows: Sequence[dict[str, Any]]) -> int:
+    """How many soft-AC settings a study holds."""
+    return len({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
+
+
+def column_labels(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The columns of a study, in :data:`ALGOS` order."""
+    variants = count_variants(rows)
     labels = {column_label(row, variants): ALGOS.index(row["algo"]) for row in rows}
-    return sorted(labels, key=lambda label: (labels[label], label)), variants
+    return sorted(labels, key=lambda label: (labels[label], label))
 
 
 def group_cells(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, int, str], list[dict[str, Any]]]:
     """Rows by ``(task, N, column label)``."""
-    variants = column_labels(rows)[1]
+    variants = count_variants(rows)
     cells: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
     for row in rows:
         cells.setdefault((row["task"], row["N"], column_label(row, variants)), []).append(row)
@@ -350,12 +355,11 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
     seeds = sorted({row["seed"] for row in rows})
     profiles = sorted({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
     timesteps = sorted({row["timesteps"] for row in rows})
-    minutes = {
-        label: np.median([row["train_seconds"] for (_, n, column), cell in cells.items() if column == label and n == 3
-                          for row in cell]) / 60
-        for label in algos
-        if any(column == label and n == 3 for _, n, column in cells)
-    }
+    seconds_at_3: dict[str, list[float]] = {}
+    for (_, n_agents, column), cell in cells.items():
+        if n_agents == 3:
+            seconds_at_3.setdefault(column, []).extend(row["train_seconds"] for row in cell)
+    minutes = {label: np.median(seconds_at_3[label]) / 60 for label in algos if label in seconds_at_3}
     lines += [
         f"Seeds {seeds}; team steps per run {timesteps}; device {rows[0]['device'] if rows else '-'}; "
         f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds; "
@@ -492,8 +496,7 @@ def main() -> None:
         if r["timesteps"] == args.timesteps
         and (
             r["algo"] not in SOFT_AC_ALGOS
-            # rows from before the agent-id option were made without ids
-            or (r.get("profile", "maac"), r.get("agent_id", False)) == (args.profile, not args.no_agent_id)
+            or soft_ac_variant(r) == soft_ac_variant({"profile": args.profile, "agent_id": not args.no_agent_id})
         )
     }
     if args.report and not rows:
@@ -512,7 +515,7 @@ def main() -> None:
                 flush=True,
             )
             write_text_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
-    algos = column_labels(rows)[0]
+    algos = column_labels(rows)
     write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))
     print(md_path.read_text())

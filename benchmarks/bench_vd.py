@@ -77,10 +77,11 @@ def training_throughput(
     model = QMIX("GraphPolicy", env, seed=0, batch_size=32, device=device)
     model.learn(total_timesteps=2_000)  # fills the first batch and compiles the simulator
     rates, cpu_rates = [], []
+    steps_before = model.num_timesteps
     for _ in range(segments):
-        start, cpu_start, steps_before = time.perf_counter(), time.process_time(), model.num_timesteps
+        start, cpu_start, segment_start = time.perf_counter(), time.process_time(), model.num_timesteps
         model.learn(total_timesteps=total_timesteps // segments, reset_num_timesteps=False)
-        steps = model.num_timesteps - steps_before
+        steps = model.num_timesteps - segment_start
         rates.append(steps / (time.perf_counter() - start))
         cpu_rates.append(steps / (time.process_time() - cpu_start))
     return {
@@ -88,7 +89,7 @@ def training_throughput(
         "env_steps_per_s_segments": rates,
         "env_steps_per_cpu_s": float(np.median(cpu_rates)),
         "updates": model._n_updates,
-        "env_steps": model.num_timesteps,
+        "env_steps": model.num_timesteps - steps_before,
     }
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 import os
 import pathlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -58,6 +58,15 @@ def write_text_atomically(path: str | os.PathLike[str], text: str) -> None:
         temporary.write_text(text)
 
 
+def _write_atomically(write: Callable[[Any], None], path: str | pathlib.Path | io.BufferedIOBase, suffix: str) -> None:
+    """``write(path)`` for an open file object; for a path, ``write`` into a temporary file renamed over it."""
+    if isinstance(path, io.BufferedIOBase):
+        write(path)
+        return
+    with atomic_path(with_default_suffix(path, suffix)) as temporary:
+        write(temporary)
+
+
 class AtomicSaveMixin:
     """``save`` and ``save_replay_buffer`` of an SB3 algorithm, made atomic for file-system paths.
 
@@ -73,16 +82,8 @@ class AtomicSaveMixin:
         include: Iterable[str] | None = None,
     ) -> None:
         parent: Any = super()  # the SB3 algorithm class after this mixin
-        if isinstance(path, io.BufferedIOBase):
-            parent.save(path, exclude, include)
-            return
-        with atomic_path(with_default_suffix(path, "zip")) as temporary:
-            parent.save(temporary, exclude, include)
+        _write_atomically(lambda target: parent.save(target, exclude, include), path, "zip")
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         parent: Any = super()
-        if isinstance(path, io.BufferedIOBase):
-            parent.save_replay_buffer(path)
-            return
-        with atomic_path(with_default_suffix(path, "pkl")) as temporary:
-            parent.save_replay_buffer(temporary)
+        _write_atomically(parent.save_replay_buffer, path, "pkl")
