@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 from pathlib import Path
 
 import graphmarl_envs  # noqa: F401  (registers the gymnasium ids)
@@ -493,6 +494,29 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
     # Another command (here: more test episodes) is a different run, so it trains.
     with pytest.raises(AssertionError, match="trained again"):
         run_suite(suite, str(tmp_path), extra_args=[*train_args, "--eval-episodes", "3"], resume=True)
+
+
+def test_benchmark_record_restores_a_lost_log_folder_for_resume(tmp_path, monkeypatch):
+    suite = Suite(("qmix",), (TINY_ENV,), (0,), 300)
+    train_args = ["--eval-freq", "150", "--eval-episodes", "2", "--n-eval-envs", "2", "-params", "batch_size:2"]
+    logs, record = tmp_path / "logs", tmp_path / "record"
+    (first,) = run_suite(suite, str(logs), extra_args=train_args, record_folder=str(record))
+    kept = sorted(path.relative_to(record).as_posix() for path in record.rglob("*") if path.is_file())
+    run = f"seed_0/qmix/{TINY_ENV.replace('/', '-')}_1"
+    assert kept == [f"{run}/{name}" for name in (
+        "benchmark_row.json", "evaluations.npz",
+        f"{TINY_ENV.replace('/', '-')}/args.yml", f"{TINY_ENV.replace('/', '-')}/command.txt",
+        f"{TINY_ENV.replace('/', '-')}/config.yml",
+    )], kept  # no models
+    shutil.rmtree(logs)
+    shutil.copytree(record, logs)
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a recorded run was trained again")
+
+    monkeypatch.setattr(benchmark.subprocess, "run", no_training)
+    assert run_suite(suite, str(logs), extra_args=train_args, resume=True) == [first]
+    assert [int(t) for t in np.load(logs / run / "evaluations.npz")["timesteps"]] == [150, 300]
 
 
 def test_benchmark_command_writes_table_win_and_return_curves(tmp_path):

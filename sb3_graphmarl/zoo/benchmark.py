@@ -9,6 +9,10 @@ return, wall time, run folder and command; the learning curves of the suite are 
 A finished run leaves its row in ``benchmark_row.json`` inside its run folder. With ``--resume`` a grid
 too long for one sitting goes on where it stopped: runs whose latest folder holds a row with the same
 command are taken from there, and only the others (never started, failed, or cut off) are run.
+
+``--record DIR`` keeps a copy of each finished run's light files (its row, ``evaluations.npz`` and the
+RL Zoo config files: kilobytes, no models) in ``DIR``, laid out as in the log folder, so a long suite can be
+committed as it goes. Copying ``DIR`` back into a lost log folder lets ``--resume`` take those runs again.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import glob
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -38,6 +43,9 @@ VD_ALGOS = ("qmix", "dicg", "gacg", "g2acg")
 NO_EVALUATION = dict(win_rate="", mean_return="", timesteps="")
 #: File in a finished run's folder holding its table row.
 ROW_FILE = "benchmark_row.json"
+#: Files of a finished run kept by ``--record``: its test episodes, RL Zoo's config files and, copied last so
+#: that a record holding a row is complete, its row.
+RECORD_FILES = ("evaluations.npz", "*/config.yml", "*/args.yml", "*/command.txt", ROW_FILE)
 
 
 @dataclass(frozen=True)
@@ -140,6 +148,27 @@ def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder:
     return row if row.get("command") == _display_command(command) else None
 
 
+def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> list[str]:
+    """Copy the :data:`RECORD_FILES` of the finished run of ``row`` from ``log_folder`` to ``record_folder``.
+
+    :return: the copied files' paths in ``record_folder`` (none for a failed run)
+    """
+    folder = str(row.get("run_folder") or "")
+    if row.get("status") != "ok" or not folder:
+        return []
+    relative = os.path.relpath(folder, log_folder)
+    if relative.startswith(os.pardir):
+        raise ValueError(f"run folder {folder!r} is not inside the log folder {log_folder!r}")
+    copied = []
+    for pattern in RECORD_FILES:
+        for source in glob.glob(os.path.join(folder, pattern)):
+            target = os.path.join(record_folder, relative, os.path.relpath(source, folder))
+            os.makedirs(os.path.dirname(target), exist_ok=True)
+            shutil.copyfile(source, target)
+            copied.append(target)
+    return copied
+
+
 def _final_evaluation(folder: str) -> dict[str, object]:
     path = os.path.join(folder, "evaluations.npz")
     if not os.path.isfile(path):
@@ -164,11 +193,17 @@ def markdown_table(rows: Sequence[dict[str, object]]) -> str:
 
 
 def run_suite(
-    suite: Suite, log_folder: str, jobs: int = 1, extra_args: Sequence[str] = (), resume: bool = False
+    suite: Suite,
+    log_folder: str,
+    jobs: int = 1,
+    extra_args: Sequence[str] = (),
+    resume: bool = False,
+    record_folder: str | None = None,
 ) -> list[dict[str, object]]:
     """Run every cell of ``suite`` (``jobs`` processes at once); return the table rows in grid order.
 
     :param resume: take the runs that already finished with the same command from their folders
+    :param record_folder: where :func:`record_run` copies each finished run as soon as its row is known
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
@@ -182,6 +217,8 @@ def run_suite(
         for item in pending:
             row = item if isinstance(item, dict) else item.result()
             rows.append(row)
+            if record_folder is not None:
+                record_run(row, log_folder, record_folder)
             origin = "finished before" if isinstance(item, dict) else f"{row['seconds']} s"
             print(f"{row['algo']} {row['env']} seed {row['seed']}: {row['status']}, win rate {row['win_rate']}, {origin}")
     return rows
@@ -205,6 +242,9 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     parser.add_argument(
         "--resume", action="store_true", help="keep the runs that already finished with the same command"
     )
+    parser.add_argument(
+        "--record", default=None, metavar="DIR", help="copy each finished run's row, evaluations and config to DIR"
+    )
     args = parser.parse_args(argv)
 
     base = SUITES[args.suite]
@@ -220,7 +260,7 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     if "--num-threads" not in train_args:
         # parallel runs share the cores: oversubscribed torch threads slow small ops down many times
         train_args += ["--num-threads", str(max(1, (os.cpu_count() or 1) // max(args.jobs, 1)))]
-    rows = run_suite(suite, args.log_folder, args.jobs, train_args, resume=args.resume)
+    rows = run_suite(suite, args.log_folder, args.jobs, train_args, resume=args.resume, record_folder=args.record)
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     write_csv(rows, f"{args.output}.csv")
     with open(f"{args.output}.md", "w") as handle:
