@@ -540,8 +540,9 @@ def test_benchmark_curves_leave_out_interrupted_attempts(tmp_path):
     rows = [{"status": "ok", "run_folder": finished}, {"status": "failed (1)", "run_folder": ""}]
     (run,) = benchmark.finished_runs(rows)
     assert run.timesteps[-1] == 4000
-    # All readable runs of the log folder, as `plot` reads them, would end the common curve at 2000 steps.
-    assert curve_table(load_runs([str(logs)]), "win")[-1]["timestep"] == 2000
+    # All readable runs of the log folder, as `plot` reads them, end the common curve at 2000 steps, and say so.
+    with pytest.warns(UserWarning, match=r"stops at 2000 steps.*_1'\]"):
+        assert curve_table(load_runs([str(logs)]), "win")[-1]["timestep"] == 2000
     assert curve_table([run], "win")[-1]["timestep"] == 4000
 
 

@@ -18,6 +18,7 @@ import argparse
 import csv
 import glob
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -164,12 +165,21 @@ def mean_and_ci(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarra
 def curve_table(runs: Sequence[Run], metric: str) -> list[dict[str, float | str | int]]:
     """Rows ``algo, env, timestep, mean, ci95, n_runs``: runs of one algorithm and env put on a common grid.
 
-    Runs are interpolated onto the steps of the run with the most points, up to the shortest run's end.
+    Runs are interpolated onto the steps of the run with the most points, up to the shortest run's end;
+    a warning names the runs that end early (an interrupted run left in a log folder, say).
     """
     rows: list[dict[str, float | str | int]] = []
     for (algo, env), group in _groups(runs).items():
         reference = max(group, key=lambda run: len(run.timesteps)).timesteps
-        grid = reference[reference <= min(run.timesteps[-1] for run in group)]
+        end = min(run.timesteps[-1] for run in group)
+        short = [run.path for run in group if run.timesteps[-1] < reference[-1]]
+        if short:
+            warnings.warn(
+                f"{algo} on {env}: the curve stops at {end} steps, where the shortest of its {len(group)} runs "
+                f"ends ({reference[-1]} for the longest); runs ending early: {short}",
+                stacklevel=2,
+            )
+        grid = reference[reference <= end]
         if grid.size == 0:
             grid = reference[:1]
         curves = np.stack([np.interp(grid, run.timesteps, run.values[metric]) for run in group])
