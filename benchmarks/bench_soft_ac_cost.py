@@ -1,0 +1,127 @@
+"""Cost of the soft actor-critic rows of ``bench_mahgac.py`` per team size: time of one gradient step and of
+one acting step, and the training time they project for a run, to plan the scale table (N = 3..15).
+
+For each algorithm (MAHGAC, MAAC) and N, the model of ``bench_mahgac.build`` (cooperative navigation,
+``--n-envs`` teams, the settings of ``--profile``) first collects ``learning_starts`` team steps; then the
+script times ``--repeats`` gradient steps (batch of the profile) and ``--repeats`` acting steps (a
+stochastic ``predict`` for all teams plus the env step), and reports medians. The projection for a run of
+``--timesteps`` team steps is ``vector steps x (acting + gradient_steps / train_freq x update)``;
+evaluation and the random-action warm-up are left out.
+
+Usage::
+
+    python benchmarks/bench_soft_ac_cost.py --quick
+    python benchmarks/bench_soft_ac_cost.py --json benchmarks/results/mahgac/soft_ac_cost.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch as th
+from bench_mahgac import SCALE_SIZES, SOFT_AC_ALGOS, SOFT_AC_PROFILES, build
+from stable_baselines3.common.logger import configure
+
+from sb3_graphmarl.common.atomic import write_text_atomically
+
+
+def median_seconds(step, repeats: int) -> float:
+    """Median wall time of ``repeats`` calls of ``step`` (after one untimed call)."""
+    step()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def measure(algo: str, n_agents: int, args: argparse.Namespace) -> dict[str, float | int | str]:
+    """Time one gradient step and one acting step of ``algo`` with ``n_agents`` agents per team."""
+    model, _ = build(
+        algo, "cooperative_navigation", n_agents, args.n_envs, 0, False, args.device, args.profile,
+        not args.no_agent_id,
+    )
+    settings = SOFT_AC_PROFILES[args.profile]
+    model.learn(settings["learning_starts"] + args.n_envs)  # fills the replay past learning_starts
+    model.set_logger(configure(None, [""]))
+    env = model.get_env()
+    obs = env.reset()
+
+    def act() -> None:
+        nonlocal obs
+        actions, _ = model.predict(obs, deterministic=False)
+        obs, *_ = env.step(actions)
+
+    update = median_seconds(lambda: model.train(gradient_steps=1, batch_size=settings["batch_size"]), args.repeats)
+    acting = median_seconds(act, args.repeats)
+    env.close()
+    updates_per_vector_step = settings["gradient_steps"] / settings["train_freq"]
+    vector_steps = args.timesteps / args.n_envs
+    return dict(
+        algo=algo,
+        N=n_agents,
+        update_ms=1000 * update,
+        act_ms=1000 * acting,
+        projected_minutes=vector_steps * (acting + updates_per_vector_step * update) / 60,
+        batch_size=settings["batch_size"],
+        profile=args.profile,
+        device=args.device,
+        threads=th.get_num_threads(),
+    )
+
+
+def markdown(rows: list[dict], timesteps: int) -> str:
+    lines = [
+        f"| algo | N | update (ms) | acting step (ms) | projected minutes per {timesteps:,} team steps |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['algo']} | {r['N']} | {r['update_ms']:.0f} | {r['act_ms']:.1f} | {r['projected_minutes']:.0f} |"
+        for r in rows
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="N = 3 and 5, 3 repeats: checks the script")
+    parser.add_argument("--algos", nargs="+", choices=SOFT_AC_ALGOS, default=list(SOFT_AC_ALGOS))
+    parser.add_argument("--sizes", nargs="+", type=int, default=list(SCALE_SIZES))
+    parser.add_argument("--profile", choices=tuple(SOFT_AC_PROFILES), default="cpu")
+    parser.add_argument("--no-agent-id", action="store_true", help="heads without one-hot agent ids")
+    parser.add_argument("--n-envs", type=int, default=12, help="parallel teams, as in bench_mahgac.py")
+    parser.add_argument("--timesteps", type=int, default=100_000, help="team steps of the projected run")
+    parser.add_argument("--repeats", type=int, default=10, help="timed calls per measurement")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows (and a .md table) here")
+    args = parser.parse_args()
+    if args.quick:
+        args.sizes = [n for n in args.sizes if n <= 5]
+        args.repeats = 3
+    th.set_num_threads(args.threads)
+    rows = []
+    for algo in args.algos:
+        for n_agents in args.sizes:
+            rows.append(measure(algo, n_agents, args))
+            row = rows[-1]
+            print(
+                f"{algo:7s} N={n_agents:2d}  update {row['update_ms']:7.1f} ms  acting {row['act_ms']:6.1f} ms  "
+                f"projected {row['projected_minutes']:6.0f} min",
+                flush=True,
+            )
+    table = markdown(rows, args.timesteps)
+    print(table)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomically(args.json, json.dumps(rows, indent=1))
+        write_text_atomically(args.json.with_suffix(".md"), table)
+
+
+if __name__ == "__main__":
+    main()
