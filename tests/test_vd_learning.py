@@ -69,9 +69,9 @@ def greedy_win_rate(model: ValueDecomposition, map_name: str, n_episodes: int = 
 def test_qmix_wins_3m_battles_within_a_ci_budget() -> None:
     """Random play wins none of 32 battles on 3m; the reference profile wins some after 30k steps.
 
-    Seeded runs replay exactly on one machine, but PyTorch does not promise that across CPUs, so the bar leaves room:
-    on one 2-core x86 machine seeds 0 and 1 won 5/64 and 15/64 test battles at 30k steps (3/64 and 5/64
-    at 20k, too close to any bar above zero).
+    Seeded runs replay exactly on one machine, but PyTorch does not promise that across CPUs, so the bar
+    leaves room: on one 2-core x86 machine seeds 0 and 1 won 5/64 and 15/64 test battles at 30k steps
+    (3/64 and 5/64 at 20k, too close to any bar above zero).
     """
     from sb3_graphmarl import make_joint_vec_env
 
