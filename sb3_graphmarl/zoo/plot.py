@@ -171,12 +171,13 @@ def curve_table(runs: Sequence[Run], metric: str) -> list[dict[str, float | str 
     rows: list[dict[str, float | str | int]] = []
     for (algo, env), group in _groups(runs).items():
         reference = max(group, key=lambda run: len(run.timesteps)).timesteps
-        end = min(run.timesteps[-1] for run in group)
-        short = [run.path for run in group if run.timesteps[-1] < reference[-1]]
+        ends = [run.timesteps[-1] for run in group]
+        end, longest = min(ends), max(ends)
+        short = [run.path for run in group if run.timesteps[-1] < longest]
         if short:
             warnings.warn(
                 f"{algo} on {env}: the curve stops at {end} steps, where the shortest of its {len(group)} runs "
-                f"ends ({reference[-1]} for the longest); runs ending early: {short}",
+                f"ends ({longest} for the longest); runs ending early: {short}",
                 stacklevel=2,
             )
         grid = reference[reference <= end]
