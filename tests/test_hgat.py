@@ -17,6 +17,7 @@ from sb3_graphmarl.nn.hgat import (
     FlatEntitySplit,
     GroupedLinear,
     check_entity_graph,
+    per_group_linear,
 )
 
 ENTITY_DIM = 6
@@ -199,6 +200,24 @@ def test_grouped_linear_matches_per_group_maps():
     x, group = th.randn(2, 9, 5), th.randint(0, 3, (2, 9))
     expected = th.einsum("bei,beio->beo", x, layer.weight[group]) + layer.bias[group]
     assert th.allclose(layer(x, group), expected, atol=1e-6)
+
+
+def test_per_group_linear_matches_einsum_and_is_contiguous():
+    th.manual_seed(0)
+    x, weight = th.randn(4, 3, 2, 5), th.randn(2, 5, 7)
+    out = per_group_linear(x, weight)
+    assert out.is_contiguous() and out.shape == (4, 3, 2, 7)
+    assert th.allclose(out, th.einsum("bngc,gcd->bngd", x, weight), atol=1e-6)
+
+
+def test_a_lone_ego_agent_gets_an_empty_context(hgat):
+    """With no entity besides the ego agent every group is empty: the context is the bias path only."""
+    entities, mask, group = make_scene([0])
+    out, attention = hgat(entities, mask, group, return_attention=True)
+    assert th.isfinite(out).all() and attention.inter_agent.shape == (4, len(hgat.other_groups), hgat.n_heads, 1)
+    assert (attention.inter_agent == 0).all() and (attention.inter_group == 0).all()
+    padded = pad_scene(entities, mask, group, n_entities=3)
+    assert th.allclose(out, hgat(*padded), atol=1e-6)
 
 
 def test_check_entity_graph_errors():

@@ -35,7 +35,7 @@ from torch import nn
 from sb3_graphmarl.common.extractors import GlobalStateExtractor, HGATExtractor, fixed_group_ids
 from sb3_graphmarl.common.joint_layout import check_joint_spaces as check_joint_layout, with_agent_ids
 from sb3_graphmarl.nn.graph import masked_softmax
-from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear
+from sb3_graphmarl.nn.hgat import ENTITY_GROUPS, HGAT, GroupedLinear, per_group_linear
 
 #: Keys of the joint observation every policy reads.
 CORE_OBSERVATION_KEYS = ("obs", "action_mask", "alive")
@@ -182,7 +182,7 @@ class NodeWiseHGAT(nn.Module):
         values = th.einsum("bnghd,ghkd->bnghk", pooled, hgat.agent_value).reshape(
             batch, n_queries, n_other, hgat.hidden_dim
         )
-        group_embedding = th.einsum("bngc,gcd->bngd", values, hgat.agent_out_weight) + hgat.agent_out_bias
+        group_embedding = per_group_linear(values, hgat.agent_out_weight) + hgat.agent_out_bias
         non_empty = membership.any(dim=-1)  # (B, N, G')
         group_embedding = hgat.activation(group_embedding) * non_empty.unsqueeze(-1)
 

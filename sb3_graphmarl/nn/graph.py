@@ -29,6 +29,8 @@ def masked_softmax(scores: th.Tensor, mask: th.Tensor, dim: int = -1) -> th.Tens
     :param dim: the dimension to normalise over
     :return: weights that sum to one over the allowed entries of each row (zero elsewhere)
     """
+    if scores.shape[dim] == 0:  # nothing to attend to (``amax`` rejects an empty dimension)
+        return scores * mask
     keep = mask.to(scores.dtype)
     limits = th.finfo(scores.dtype)
     # The largest allowed score of each row (masked entries pushed to the lowest float first).

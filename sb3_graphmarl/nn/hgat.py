@@ -37,6 +37,23 @@ from sb3_graphmarl.nn.graph import masked_softmax
 ENTITY_GROUPS: tuple[str, ...] = ("self", "teammates", "landmarks", "opponents", "obstacles")
 
 
+def per_group_linear(x: th.Tensor, weight: th.Tensor) -> th.Tensor:
+    """Apply group ``g``'s matrix to row ``g`` of ``x``, as one batched matmul over the groups.
+
+    Equal to ``einsum("...gc,gcd->...gd", x, weight)``, which torch may run as a matmul per *sample* with the
+    weights expanded, several times slower for large batches. The result is contiguous, so that a following
+    ``nn.Linear`` runs as one matmul too (on a non-contiguous 3-d input it also falls back to a matmul per
+    sample).
+
+    :param x: ``(..., G, c)``
+    :param weight: ``(G, c, d)``
+    :return: ``(..., G, d)``
+    """
+    n_groups, in_features = x.shape[-2:]
+    rows = x.reshape(-1, n_groups, in_features).transpose(0, 1)  # (G, M, c)
+    return th.bmm(rows, weight).transpose(0, 1).contiguous().view(*x.shape[:-1], weight.shape[-1])
+
+
 class GroupedLinear(nn.Module):
     """One affine map per group, applied to each entity with the map of its group.
 
@@ -191,23 +208,25 @@ class HGAT(nn.Module):
         # Padding may carry any group id; give it a valid one, it is masked out anyway.
         entity_group = entity_group.long().masked_fill(~entity_mask, self.self_group)
 
-        # Step 1: per-group encoders. The ego agent is entity 0.
-        embeddings = self.activation(self.encoder(entities, entity_group))  # (B, E, d)
-        ego = embeddings[:, 0]  # (B, d)
+        # Step 1: per-group encoders. The ego agent (entity 0) is encoded apart from the others: it is never
+        # attended to, and slicing it out of one embedding tensor would cost a full-size zero-filled
+        # gradient in the backward pass.
+        ego = self.activation(self.encoder(entities[:, 0], entity_group[:, 0]))  # (B, d)
+        embeddings = self.activation(self.encoder(entities[:, 1:], entity_group[:, 1:]))  # (B, E - 1, d)
 
         # Step 2: inter-agent attention within each non-self group.
         membership = (
-            entity_group.unsqueeze(1) == self._other_group_ids.view(1, -1, 1)
-        ) & entity_mask.unsqueeze(1)
+            entity_group[:, None, 1:] == self._other_group_ids.view(1, -1, 1)
+        ) & entity_mask[:, None, 1:]
         query = self.agent_query(ego).view(batch, n_other, n_heads, head_dim)
         query_in_embedding_space = th.einsum("bghk,ghkd->bghd", query, self.agent_key)
         logits = th.einsum("bghd,bed->bghe", query_in_embedding_space, embeddings) / math.sqrt(head_dim)
-        agent_weights = masked_softmax(logits, membership.unsqueeze(2))  # (B, G', H, E)
+        agent_weights = masked_softmax(logits, membership.unsqueeze(2))  # (B, G', H, E - 1)
         pooled = th.einsum("bghe,bed->bghd", agent_weights, embeddings)
         values = th.einsum("bghd,ghkd->bghk", pooled, self.agent_value).reshape(
             batch, n_other, self.hidden_dim
         )
-        group_embeddings = th.einsum("bgc,gcd->bgd", values, self.agent_out_weight) + self.agent_out_bias
+        group_embeddings = per_group_linear(values, self.agent_out_weight) + self.agent_out_bias
         non_empty = membership.any(dim=-1)  # (B, G')
         group_embeddings = self.activation(group_embeddings) * non_empty.unsqueeze(-1)
 
@@ -227,7 +246,9 @@ class HGAT(nn.Module):
         else:
             features = self.norm(ego + context)
         if return_attention:
-            return features, HGATAttention(agent_weights, group_weights, self.other_groups)
+            ego_column = agent_weights.new_zeros(*agent_weights.shape[:-1], 1)  # the ego gets no attention
+            inter_agent = th.cat([ego_column, agent_weights], dim=-1)
+            return features, HGATAttention(inter_agent, group_weights, self.other_groups)
         return features
 
 
