@@ -491,8 +491,10 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
 
     monkeypatch.setattr(benchmark.subprocess, "run", no_training)
     assert run_suite(suite, str(tmp_path), extra_args=train_args, resume=True) == [first]
-    # Another command (here: more test episodes) is a different run, so it trains.
-    with pytest.raises(AssertionError, match="trained again"):
+    # Another command (here: more test episodes) is a different run, so it trains, and a warning says why.
+    with pytest.warns(UserWarning, match="finished with another command"), pytest.raises(
+        AssertionError, match="trained again"
+    ):
         run_suite(suite, str(tmp_path), extra_args=[*train_args, "--eval-episodes", "3"], resume=True)
 
 

@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -138,14 +139,26 @@ def _display_command(command: Sequence[str]) -> str:
 
 
 def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object] | None:
-    """The stored row of the latest run of ``(algo, env, seed)`` if it finished with this same command."""
+    """The stored row of the latest run of ``(algo, env, seed)`` if it finished with this same command.
+
+    A finished run with another command (say another ``--num-threads``, which ``--jobs`` sets) is not
+    taken, and a warning shows both commands, so that a resume which trains it again says why.
+    """
     folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
     path = os.path.join(folder, ROW_FILE) if folder else ""
     if not folder or not os.path.isfile(path):
         return None
     with open(path) as handle:
         row = json.load(handle)
-    return row if row.get("command") == _display_command(command) else None
+    wanted = _display_command(command)
+    if row.get("command") == wanted:
+        return row
+    warnings.warn(
+        f"{folder} finished with another command, so it is run again:\n  finished: {row.get('command')}\n"
+        f"  now:      {wanted}",
+        stacklevel=2,
+    )
+    return None
 
 
 def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> list[str]:
