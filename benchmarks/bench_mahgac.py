@@ -29,6 +29,11 @@ Usage::
 
 Results go to ``<out>.json`` (one row per run, written after every run so a long study can be followed
 or resumed with ``--resume``) and ``<out>.md`` (the tables).
+
+MAHGAC and MAAC runs save their model and replay buffer every ``--checkpoint-every`` team steps under
+``<out>_checkpoints/`` (removed once the run has its row), and ``--resume`` takes an interrupted run on from
+its last checkpoint: runs longer than one sitting (MAHGAC at N = 10 and 15 on a CPU) finish across
+several. A resumed row lists where it resumed (``resumed_at``); see :func:`learn_with_checkpoints`.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ import concurrent.futures
 import json
 import math
 import multiprocessing
+import shutil
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -245,6 +251,86 @@ def evaluate(
     }
 
 
+def checkpoint_root(args: argparse.Namespace) -> Path:
+    """The folder of the study's checkpoints: ``<out>_checkpoints``."""
+    return args.out.with_name(args.out.name + "_checkpoints")
+
+
+def checkpoint_folder(job: tuple[str, str, int, int], args: argparse.Namespace) -> Path:
+    """Where the checkpoints of one run go: ``<out>_checkpoints/<algo>_<task>_N<N>_seed<seed>``."""
+    algo, task, n_agents, seed = job
+    return checkpoint_root(args) / f"{algo}_{task}_N{n_agents}_seed{seed}"
+
+
+def run_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings a checkpoint must share with the run that resumes it."""
+    return {
+        "timesteps": args.timesteps,
+        "profile": args.profile,
+        "agent_id": not args.no_agent_id,
+        "n_envs": args.n_envs,
+        "quick": args.quick,
+    }
+
+
+def learn_with_checkpoints(
+    model: MAHGAC | MAAC, job: tuple[str, str, int, int], args: argparse.Namespace
+) -> tuple[MAHGAC | MAAC, float, list[int]]:
+    """Train a soft actor-critic row for ``args.timesteps`` team steps, saving the model and its replay
+    buffer every ``args.checkpoint_every`` team steps, and go on from the last checkpoint of an
+    interrupted run (so runs longer than a sitting can finish across several).
+
+    Uninterrupted, the chunks train exactly like one ``learn`` call (their ends fall on whole vector
+    steps, and nothing random happens between them). A resumed run differs from an uninterrupted one: its
+    worlds restart from a reset and the random generators do not continue their old streams, so the row
+    lists the team steps it resumed at (``resumed_at``). Each checkpoint is a new ``step_<k>`` folder;
+    ``progress.json`` (written last, atomically) names the complete one, so a crash while saving leaves the
+    previous checkpoint in use. The folder is removed when the run has its row.
+
+    :return: the trained model, the training seconds (summed over sittings) and the resume points
+    """
+    folder = checkpoint_folder(job, args)
+    progress_path = folder / "progress.json"
+    train_seconds, resumed_at = 0.0, []
+    if not args.resume and folder.exists():
+        shutil.rmtree(folder)  # left by an earlier study, which this one (without --resume) replaces
+    if progress_path.exists():
+        progress = json.loads(progress_path.read_text())
+        if progress["settings"] != run_settings(args):
+            raise ValueError(
+                f"the checkpoint in {folder} was made with {progress['settings']}, not {run_settings(args)}: "
+                "delete it, or give this study another --out"
+            )
+        step_folder = folder / progress["checkpoint"]
+        env = model.get_env()
+        model = type(model).load(step_folder / "model.zip", env=env, device=args.device)
+        model.load_replay_buffer(step_folder / "replay_buffer.pkl")
+        train_seconds, resumed_at = progress["train_seconds"], [*progress["resumed_at"], model.num_timesteps]
+        print(f"{job}: resuming at team step {model.num_timesteps} from {step_folder}", flush=True)
+    # Whole vector steps per chunk, so that the chunk ends match an uninterrupted run's steps.
+    chunk = max(1, args.checkpoint_every // args.n_envs) * args.n_envs
+    while model.num_timesteps < args.timesteps:
+        start = time.perf_counter()
+        model.learn(min(chunk, args.timesteps - model.num_timesteps), reset_num_timesteps=False)
+        train_seconds += time.perf_counter() - start
+        if model.num_timesteps >= args.timesteps:
+            break
+        step_folder = folder / f"step_{model.num_timesteps}"
+        model.save(step_folder / "model.zip")
+        model.save_replay_buffer(step_folder / "replay_buffer.pkl")
+        progress = {
+            "settings": run_settings(args),
+            "checkpoint": step_folder.name,
+            "train_seconds": train_seconds,
+            "resumed_at": resumed_at,
+        }
+        write_text_atomically(progress_path, json.dumps(progress, indent=1))
+        for old in folder.glob("step_*"):
+            if old != step_folder:
+                shutil.rmtree(old)
+    return model, train_seconds, resumed_at
+
+
 def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[str, Any]:
     """Train one ``(algo, task, N, seed)`` run and test it on fresh worlds."""
     algo, task, n_agents, seed = job
@@ -252,9 +338,12 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
     model, timesteps_per_team_step = build(
         algo, task, n_agents, args.n_envs, seed, args.quick, args.device, args.profile, not args.no_agent_id
     )
-    start = time.perf_counter()
-    model.learn(args.timesteps * timesteps_per_team_step)
-    train_seconds = time.perf_counter() - start
+    if algo in SOFT_AC_ALGOS and args.checkpoint_every > 0:
+        model, train_seconds, resumed_at = learn_with_checkpoints(model, job, args)
+    else:
+        start = time.perf_counter()
+        model.learn(args.timesteps * timesteps_per_team_step)
+        train_seconds, resumed_at = time.perf_counter() - start, []
     eval_env = make_eval_env(algo, task, {"N": n_agents, "n_max": n_agents}, 10, 10_000 + seed)
     episode_limit = int(eval_env.get_attr("episode_limit")[0])
     metrics = evaluate(
@@ -277,6 +366,7 @@ def run_one(job: tuple[str, str, int, int], args: argparse.Namespace) -> dict[st
         device=args.device,
         profile=args.profile if algo in SOFT_AC_ALGOS else ("ppo_cpu" if algo in PPO_ALGOS else "-"),
         **({"agent_id": not args.no_agent_id} if algo in SOFT_AC_ALGOS else {}),
+        **({"resumed_at": resumed_at} if resumed_at else {}),
         **metrics,
     )
 
@@ -453,7 +543,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads per run")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (give each a core)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/mahgac"))
-    parser.add_argument("--resume", action="store_true", help="skip runs already in <out>.json")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="skip runs already in <out>.json (interrupted MAHGAC/MAAC runs go on from their checkpoints)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10_000,
+        help="team steps between checkpoints of MAHGAC/MAAC runs, in <out>_checkpoints/ (0: none)",
+    )
     parser.add_argument(
         "--report", action="store_true", help="run nothing: write the tables and plot of <out>.json"
     )
@@ -515,6 +615,11 @@ def main() -> None:
                 flush=True,
             )
             write_text_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
+            job = (row["algo"], row["task"], row["N"], row["seed"])
+            shutil.rmtree(checkpoint_folder(job, args), ignore_errors=True)  # the run is in the table now
+    checkpoints = checkpoint_root(args)
+    if checkpoints.is_dir() and not any(checkpoints.iterdir()):
+        checkpoints.rmdir()
     algos = column_labels(rows)
     write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))

@@ -11,6 +11,7 @@ import torch as th
 import torch.nn.functional as F
 from _toy_envs import ToyBatchedEnv
 from gymnasium import spaces
+from stable_baselines3.common.save_util import save_to_pkl
 
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer
@@ -321,6 +322,22 @@ def test_save_load_round_trip(cls, graph_env, tmp_path):
     assert loaded.current_ent_coef().item() == pytest.approx(model.current_ent_coef().item())
     assert type(loaded.policy) is type(model.policy)
     loaded.learn(60, reset_num_timesteps=False)
+
+
+def test_replay_buffer_round_trip(graph_env, tmp_path):
+    model = small_model(MAHGAC, graph_env)
+    model.learn(120)
+    model.save_replay_buffer(tmp_path / "buffer")
+    other = small_model(MAHGAC, graph_env)
+    other.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert other.replay_buffer.size() == model.replay_buffer.size() > 0
+    for key, stored in model.replay_buffer.observations.items():
+        np.testing.assert_array_equal(other.replay_buffer.observations[key], stored)
+    other.learn(60, reset_num_timesteps=False)
+    assert other.replay_buffer.size() > model.replay_buffer.size()
+    save_to_pkl(tmp_path / "other.pkl", {"not": "a buffer"})  # a pickle of something else is refused
+    with pytest.raises(TypeError, match="JointReplayBuffer"):
+        other.load_replay_buffer(tmp_path / "other.pkl")
 
 
 def test_smoke_check_of_the_issue(flat_env, tmp_path):

@@ -24,6 +24,8 @@ every expectation. Dead agents (``alive == 0``) are left out of the losses and o
 
 from __future__ import annotations
 
+import io
+import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -35,6 +37,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_graphmarl.common.atomic import AtomicSaveMixin
@@ -407,6 +410,24 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+        """Load a :class:`JointReplayBuffer` saved by ``save_replay_buffer`` (SB3's own method accepts only
+        its ``ReplayBuffer`` family).
+
+        :param path: the pickle file
+        :param truncate_last_traj: unused (part of SB3's signature, for HER buffers)
+        """
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, JointReplayBuffer):
+            raise TypeError(f"Expected a pickled JointReplayBuffer, got {type(buffer).__name__}.")
+        if (buffer.n_envs, buffer.n_agents) != (self.n_envs, self.policy.n_agents):
+            raise ValueError(
+                f"the replay buffer holds {buffer.n_envs} teams of {buffer.n_agents} agents per step, but "
+                f"this model runs {self.n_envs} teams of {self.policy.n_agents}"
+            )
+        buffer.device = self.device
+        self.replay_buffer = buffer
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["actor", "critic", "actor_target", "critic_target"]
