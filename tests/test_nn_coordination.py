@@ -287,6 +287,8 @@ def test_group_divider_evaluates_its_linear_layer_on_the_previous_window(grad, s
         window = padded[:, t : t + 4].permute(0, 2, 1, 3).reshape(2, 4, 12)  # o_{t-4}..o_{t-1}, time-major
         expected = divider.out(th.relu(divider.hidden(window)))
         assert th.allclose(logits[:, t], expected, atol=1e-5)
+    with th.set_grad_enabled(grad):
+        assert th.allclose(divider.last_step(obs), logits[:, -1:], atol=1e-5)
 
 
 def test_group_distance_ratio_against_a_loop():
@@ -322,6 +324,10 @@ def test_batched_over_time_equals_step_by_step_with_a_history_window(config, lef
             window_alive = th.cat([window_alive.new_zeros(B, pad, N), window_alive], dim=1)
         step = module(window_obs, window_alive).messages[:, -1]
         assert th.allclose(step, batched[:, t], atol=1e-9), f"step {t}"
+        # The acting path computes the final step alone.
+        acting = module.step_messages(window_obs, window_alive)
+        assert acting.shape == (B, 1, N, module.message_dim)
+        assert th.allclose(acting[:, 0], batched[:, t], atol=1e-9), f"step_messages at step {t}"
 
 
 @pytest.mark.parametrize("config", CONFIGS)

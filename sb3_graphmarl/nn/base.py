@@ -53,6 +53,18 @@ class CoordinationModule(nn.Module):
         """
         raise NotImplementedError
 
+    def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
+        """The messages of the final step of a history, for acting step by step.
+
+        The default runs :meth:`forward` on the whole history and keeps its last step; a module whose
+        message of a step needs only that step (and its window) overrides it to compute that step alone.
+
+        :param obs: ``(B, history_len, N, obs_dim)``, this step last
+        :param alive: ``(B, history_len, N)`` bool
+        :return: ``(B, 1, N, message_dim)``
+        """
+        return self(obs, alive).messages[:, -1:]
+
 
 class NoCoordination(CoordinationModule):
     """QMIX/VDN: no messages."""

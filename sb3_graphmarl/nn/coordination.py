@@ -272,13 +272,18 @@ class GroupGraphModule(_CheckedModule):
         """Agent-pair weights ``mu`` ``(B, T, N, N)``, rows summing to one over alive agents."""
         return self.pair_predictor(embedding, pair_mask)
 
-    def divide_groups(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
-        """One-hot group memberships ``(B, T, N, m)`` from the observation windows."""
+    def divide_groups(self, obs: th.Tensor, alive: th.Tensor, last_step: bool = False) -> th.Tensor:
+        """One-hot group memberships ``(B, T, N, m)`` from the observation windows.
+
+        :param last_step: only the final step's, ``(B, 1, N, m)``
+        """
         obs = obs[..., : self.divider_input_dim]
+        divider = self.group_divider.last_step if last_step else self.group_divider
+        alive = alive[:, -1:] if last_step else alive
         if not self.train_group_divider:
             with th.no_grad():
-                return one_hot_groups(self.group_divider(obs)) * alive[..., None]
-        logits = self.group_divider(obs)
+                return one_hot_groups(divider(obs)) * alive[..., None]
+        logits = divider(obs)
         stochastic = self.stochastic_graph and self.training
         return straight_through_groups(logits, self.gumbel_temperature, stochastic) * alive[..., None]
 
@@ -287,11 +292,23 @@ class GroupGraphModule(_CheckedModule):
 
     def sample_graph(self, obs: th.Tensor, embedding: th.Tensor, alive: th.Tensor) -> SampledGraph:
         """Draw the sparse group-aware graph of every step."""
+        groups = self.divide_groups(obs, alive)
+        return self.graph_from_groups(embedding, alive, groups, full_window(alive, self.window))
+
+    def graph_from_groups(
+        self, embedding: th.Tensor, alive: th.Tensor, groups: th.Tensor, has_window: th.Tensor
+    ) -> SampledGraph:
+        """Draw the sparse group-aware graph of every step from its group memberships.
+
+        :param embedding: ``(B, T, N, embed_dim)`` f_ext features
+        :param alive: ``(B, T, N)`` bool
+        :param groups: ``(B, T, N, m)`` memberships (see :meth:`divide_groups`)
+        :param has_window: ``(B, T)`` steps with a full observation window
+        """
         pair_mask = _pair_mask(alive)
-        has_window = full_window(alive, self.window)
         with th.set_grad_enabled(th.is_grad_enabled() and self.reparameterized):
             mean = self.edge_mean(embedding, pair_mask)
-        groups = self.divide_groups(obs, alive) * has_window[..., None, None]
+        groups = groups * has_window[..., None, None]
         with th.set_grad_enabled(th.is_grad_enabled() and self.reparameterized):
             scope = "graph" if self.per_graph_norm else "batch"
             window_mask = pair_mask & has_window[..., None, None]
@@ -347,6 +364,21 @@ class GroupGraphModule(_CheckedModule):
             names = list(stats)
             values = th.stack([stats[name].to(th.float32).reshape(()) for name in names])
         return CoordinationOutput(messages, aux_loss, dict(zip(names, values.tolist())))
+
+    def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
+        """The final step's messages: its graph needs the history only for the group divider's window, so
+        the rest is computed for that step alone (a tenth of the work of :meth:`forward` on the
+        ``window + 1`` steps of an acting history). Same distribution as ``forward(...).messages[:, -1:]``;
+        the random edge draws differ, as they cover one step instead of all.
+        """
+        alive = self._check_inputs(obs, alive)
+        has_window = full_window(alive, self.window)[:, -1:]
+        groups = self.divide_groups(obs, alive, last_step=True)
+        obs, alive = obs[:, -1:], alive[:, -1:]
+        embedding = self.feature_extractor(obs)
+        graph = self.graph_from_groups(embedding, alive, groups, has_window)
+        messages, _ = self.propagate(embedding, graph, alive)
+        return messages * alive[..., None]
 
 
 def _message_dim(obs_dim: int, message_coef: float, multiple: int = 1) -> int:

@@ -79,6 +79,18 @@ class GroupDivider(nn.Module):
         """:param obs: ``(B, T, N, d)`` :return: group logits ``(B, T, N, m)``"""
         return self.out(th.relu(self.window_features(obs)))
 
+    def last_step(self, obs: th.Tensor) -> th.Tensor:
+        """The group logits of the final step only: ``forward(obs)[:, -1:]`` at the cost of one step.
+
+        :param obs: ``(B, T, N, d)`` :return: ``(B, 1, N, m)``
+        """
+        window = obs[:, max(0, obs.shape[1] - 1 - self.window) : obs.shape[1] - 1]
+        missing = self.window - window.shape[1]  # steps before the start of the tensor count as zeros
+        if missing:
+            window = nn.functional.pad(window, (0, 0, 0, 0, missing, 0))
+        flat = window.permute(0, 2, 1, 3).flatten(2)  # (B, N, l * d), time-major like the Linear's input
+        return self.out(th.relu(self.hidden(flat))).unsqueeze(1)
+
 
 def one_hot_groups(logits: th.Tensor) -> th.Tensor:
     """Hard group memberships ``one_hot(argmax(logits))`` (no gradient)."""

@@ -202,7 +202,7 @@ class GraphQNetwork(nn.Module):
         :param hidden: ``(B, N, hidden_dim)``
         :return: ``(B, N, A)`` Q-values and the next GRU state
         """
-        messages = self.coordination(feature_history, alive_history).messages[:, -1:]
+        messages = self.coordination.step_messages(feature_history, alive_history)
         inputs = self._with_messages(base_inputs, messages)[:, 0]
         batch, n_agents, _ = inputs.shape
         features = F.relu(self.input_layer(inputs)).reshape(batch * n_agents, self.hidden_dim)
