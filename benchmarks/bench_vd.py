@@ -4,8 +4,9 @@ Measures, on the chosen device:
 
 * the time of one update (``train(gradient_steps=1, batch_size=32)``) of QMIX, DICG, GACG and G2ACG
   on 3s5z, after filling the replay with random-policy episodes (median of 5 calls);
-* end-to-end training throughput (env steps per second, updates included) of QMIX on 8m with 8 worlds
-  (median of 5 consecutive parts of one run);
+* end-to-end training throughput (env steps per second, updates included) with 8 worlds, for the
+  ``--throughput`` pairs of algorithm and map (default: QMIX on 8m, QMIX and G2ACG on 3s5z and 8m_vs_9m;
+  median of 5 consecutive parts of one run each);
 * replay memory: bytes per stored episode and the projection to a full 5000-episode 3s5z buffer,
   and the process's peak resident memory.
 
@@ -14,6 +15,7 @@ Usage::
     python benchmarks/bench_vd.py            # full run
     python benchmarks/bench_vd.py --quick    # a few seconds per item
     python benchmarks/bench_vd.py --device cuda --json benchmarks/results/vd_cuda.json
+    python benchmarks/bench_vd.py --algorithms --throughput gacg:3s5z qmix:3s5z   # throughput only
 """
 
 from __future__ import annotations
@@ -66,15 +68,15 @@ def update_times(
 
 
 def training_throughput(
-    map_name: str, n_envs: int, total_timesteps: int, segments: int, device: str
+    cls: type[ValueDecomposition], map_name: str, n_envs: int, total_timesteps: int, segments: int, device: str
 ) -> dict:
-    """End-to-end QMIX training (one update per round of ``n_envs`` finished episodes).
+    """End-to-end training of ``cls`` (one update per round of ``n_envs`` finished episodes).
 
     The run is timed in ``segments`` consecutive parts; the median part is the reported rate, so one
     slow stretch of a noisy machine does not set the figure.
     """
     env = make_joint_vec_env(map_name, n_envs=n_envs, seed=0)
-    model = QMIX("GraphPolicy", env, seed=0, batch_size=32, device=device)
+    model = cls("GraphPolicy", env, seed=0, batch_size=32, device=device)
     model.learn(total_timesteps=2_000)  # fills the first batch and compiles the simulator
     rates, cpu_rates = [], []
     steps_before = model.num_timesteps
@@ -93,6 +95,14 @@ def training_throughput(
     }
 
 
+def throughput_pair(text: str) -> tuple[str, str]:
+    """Parse ``ALGO:MAP`` (e.g. ``g2acg:3s5z``)."""
+    name, _, map_name = text.partition(":")
+    if name not in ALGORITHMS or not map_name:
+        raise argparse.ArgumentTypeError(f"expected ALGO:MAP with ALGO in {sorted(ALGORITHMS)}, got {text!r}")
+    return name, map_name
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -102,7 +112,21 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)"
     )
-    parser.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS), choices=list(ALGORITHMS))
+    parser.add_argument(
+        "--algorithms",
+        nargs="*",
+        default=list(ALGORITHMS),
+        choices=list(ALGORITHMS),
+        help="algorithms of the update-time measurement (none: skip it)",
+    )
+    parser.add_argument(
+        "--throughput",
+        nargs="*",
+        type=throughput_pair,
+        default=[("qmix", "8m"), ("qmix", "3s5z"), ("g2acg", "3s5z"), ("qmix", "8m_vs_9m"), ("g2acg", "8m_vs_9m")],
+        metavar="ALGO:MAP",
+        help="algorithm:map pairs of the end-to-end training measurement with 8 worlds (none: skip it)",
+    )
     parser.add_argument("--json", default=None, help="write the results to this file")
     args = parser.parse_args()
     if args.threads:
@@ -129,12 +153,14 @@ def main() -> None:
             "update time relative to QMIX:",
             {k: round(v["relative_to_qmix"], 2) for k, v in results["updates_3s5z"].items()},
         )
-    results["training_8m_8_worlds"] = training_throughput("8m", 8, train_steps, repeats, args.device)
-    row = results["training_8m_8_worlds"]
-    print(
-        f"QMIX end-to-end training on 8m, 8 worlds: {row['env_steps_per_s']:.0f} env steps/s "
-        f"({row['env_steps_per_cpu_s']:.0f} per CPU second)"
-    )
+    results["training_8_worlds"] = {}
+    for name, map_name in args.throughput:
+        row = training_throughput(ALGORITHMS[name], map_name, 8, train_steps, repeats, args.device)
+        results["training_8_worlds"][f"{name}:{map_name}"] = row
+        print(
+            f"{name.upper()} end-to-end training on {map_name}, 8 worlds: {row['env_steps_per_s']:.0f} env steps/s "
+            f"({row['env_steps_per_cpu_s']:.0f} per CPU second)"
+        )
     results["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     print(f"peak resident memory: {results['peak_rss_gb']:.2f} GB")
     if args.json:
