@@ -367,8 +367,8 @@ class GroupGraphModule(_CheckedModule):
 
     def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
         """The final step's messages: its graph needs the history only for the group divider's window, so
-        the rest is computed for that step alone (a tenth of the work of :meth:`forward` on the
-        ``window + 1`` steps of an acting history). Same distribution as ``forward(...).messages[:, -1:]``;
+        the rest is computed for that step alone, not for all ``window + 1`` steps of an acting history
+        as :meth:`forward` would. Same distribution as ``forward(...).messages[:, -1:]``;
         the random edge draws differ, as they cover one step instead of all.
         """
         alive = self._check_inputs(obs, alive)
