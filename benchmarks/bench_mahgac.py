@@ -325,9 +325,9 @@ def learn_with_checkpoints(
             "resumed_at": resumed_at,
         }
         write_text_atomically(progress_path, json.dumps(progress, indent=1))
-        for old in folder.glob("step_*"):
-            if old != step_folder:
-                shutil.rmtree(old)
+        for stale in folder.glob("step_*"):
+            if stale != step_folder:
+                shutil.rmtree(stale)
     return model, train_seconds, resumed_at
 
 
