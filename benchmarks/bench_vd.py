@@ -32,6 +32,10 @@ from sb3_graphmarl.common.vec_env import make_joint_vec_env
 from sb3_graphmarl.vd.algorithm import DICG, G2ACG, GACG, QMIX, ValueDecomposition
 
 ALGORITHMS: dict[str, type[ValueDecomposition]] = {"qmix": QMIX, "dicg": DICG, "gacg": GACG, "g2acg": G2ACG}
+#: (algorithm, map) pairs of the end-to-end training measurement by default.
+DEFAULT_THROUGHPUT = (
+    ("qmix", "8m"), ("qmix", "3s5z"), ("g2acg", "3s5z"), ("qmix", "8m_vs_9m"), ("g2acg", "8m_vs_9m")
+)
 
 
 def update_times(
@@ -68,7 +72,12 @@ def update_times(
 
 
 def training_throughput(
-    cls: type[ValueDecomposition], map_name: str, n_envs: int, total_timesteps: int, segments: int, device: str
+    cls: type[ValueDecomposition],
+    map_name: str,
+    n_envs: int,
+    total_timesteps: int,
+    segments: int,
+    device: str,
 ) -> dict:
     """End-to-end training of ``cls`` (one update per round of ``n_envs`` finished episodes).
 
@@ -123,7 +132,7 @@ def main() -> None:
         "--throughput",
         nargs="*",
         type=throughput_pair,
-        default=[("qmix", "8m"), ("qmix", "3s5z"), ("g2acg", "3s5z"), ("qmix", "8m_vs_9m"), ("g2acg", "8m_vs_9m")],
+        default=list(DEFAULT_THROUGHPUT),
         metavar="ALGO:MAP",
         help="algorithm:map pairs of the end-to-end training measurement with 8 worlds (none: skip it)",
     )
@@ -158,8 +167,8 @@ def main() -> None:
         row = training_throughput(ALGORITHMS[name], map_name, 8, train_steps, repeats, args.device)
         results["training_8_worlds"][f"{name}:{map_name}"] = row
         print(
-            f"{name.upper()} end-to-end training on {map_name}, 8 worlds: {row['env_steps_per_s']:.0f} env steps/s "
-            f"({row['env_steps_per_cpu_s']:.0f} per CPU second)"
+            f"{name.upper()} end-to-end training on {map_name}, 8 worlds: "
+            f"{row['env_steps_per_s']:.0f} env steps/s ({row['env_steps_per_cpu_s']:.0f} per CPU second)"
         )
     results["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     print(f"peak resident memory: {results['peak_rss_gb']:.2f} GB")

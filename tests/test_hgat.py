@@ -214,7 +214,8 @@ def test_a_lone_ego_agent_gets_an_empty_context(hgat):
     """With no entity besides the ego agent every group is empty: the context is the bias path only."""
     entities, mask, group = make_scene([0])
     out, attention = hgat(entities, mask, group, return_attention=True)
-    assert th.isfinite(out).all() and attention.inter_agent.shape == (4, len(hgat.other_groups), hgat.n_heads, 1)
+    assert th.isfinite(out).all()
+    assert attention.inter_agent.shape == (4, len(hgat.other_groups), hgat.n_heads, 1)
     assert (attention.inter_agent == 0).all() and (attention.inter_group == 0).all()
     padded = pad_scene(entities, mask, group, n_entities=3)
     assert th.allclose(out, hgat(*padded), atol=1e-6)

@@ -411,7 +411,9 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
             progress_bar=progress_bar,
         )
 
-    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+    def load_replay_buffer(
+        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
+    ) -> None:
         """Load a :class:`JointReplayBuffer` saved by ``save_replay_buffer`` (SB3's own method accepts only
         its ``ReplayBuffer`` family).
 
