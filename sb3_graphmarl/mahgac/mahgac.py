@@ -37,11 +37,11 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_graphmarl.common.atomic import AtomicSaveMixin
 from sb3_graphmarl.common.joint_layout import prepare_joint_env, random_available_actions
+from sb3_graphmarl.common.replay import load_matching_replay_buffer
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer, JointReplayBufferSamples
 from sb3_graphmarl.mahgac.policies import MAHGACPolicy, MultiAgentSoftACPolicy, mask_logits
 
@@ -420,15 +420,11 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
         :param path: the pickle file
         :param truncate_last_traj: unused (part of SB3's signature, for HER buffers)
         """
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, JointReplayBuffer):
-            raise TypeError(f"Expected a pickled JointReplayBuffer, got {type(buffer).__name__}.")
-        if (buffer.n_envs, buffer.n_agents) != (self.n_envs, self.policy.n_agents):
+        buffer = load_matching_replay_buffer(self, path, JointReplayBuffer)
+        if buffer.n_envs != self.n_envs:
             raise ValueError(
-                f"the replay buffer holds {buffer.n_envs} teams of {buffer.n_agents} agents per step, but "
-                f"this model runs {self.n_envs} teams of {self.policy.n_agents}"
+                f"the replay buffer holds {buffer.n_envs} teams per step, but this model runs {self.n_envs}"
             )
-        buffer.device = self.device
         self.replay_buffer = buffer
 
     def _excluded_save_params(self) -> list[str]:

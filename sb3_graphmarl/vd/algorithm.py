@@ -24,12 +24,13 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, configure_logger
 
 from sb3_graphmarl.common.atomic import AtomicSaveMixin
 from sb3_graphmarl.common.joint_layout import check_joint_spaces, prepare_joint_env, random_available_actions
+from sb3_graphmarl.common.replay import load_matching_replay_buffer
 from sb3_graphmarl.vd.buffers import VD_LEARNERS, EpisodeBatch, EpisodeReplayBuffer
 from sb3_graphmarl.vd.policies import GraphPolicy, GraphPolicyState, masked_argmax
 
@@ -262,10 +263,7 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
         :param path: the pickle file
         :param truncate_last_traj: unused (part of SB3's signature; unfinished episodes are always dropped)
         """
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, EpisodeReplayBuffer):
-            raise TypeError(f"Expected a pickled EpisodeReplayBuffer, got {type(buffer).__name__}.")
-        buffer.device = self.device
+        buffer = load_matching_replay_buffer(self, path, EpisodeReplayBuffer)
         buffer.n_envs = self.n_envs
         buffer.discard_unfinished_episodes()
         self.replay_buffer = buffer
