@@ -338,6 +338,11 @@ def test_replay_buffer_round_trip(graph_env, tmp_path):
     save_to_pkl(tmp_path / "other.pkl", {"not": "a buffer"})  # a pickle of something else is refused
     with pytest.raises(TypeError, match="JointReplayBuffer"):
         other.load_replay_buffer(tmp_path / "other.pkl")
+    bigger_team = make_joint_vec_env(
+        "cooperative_navigation", n_envs=2, seed=0, env_kwargs={"N": 5, "n_max": 5, "max_cycles": 20}
+    )
+    with pytest.raises(ValueError, match=r"does not fit this model \(observation 'action_mask' of shape \(3, 5\) in the buffer, \(5, 5\)"):
+        small_model(MAHGAC, bigger_team).load_replay_buffer(tmp_path / "buffer.pkl")
 
 
 def test_smoke_check_of_the_issue(flat_env, tmp_path):

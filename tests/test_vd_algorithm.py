@@ -232,6 +232,10 @@ def test_replay_buffer_round_trip(tmp_path) -> None:
     assert other.replay_buffer.size() == model.replay_buffer.size()
     assert np.array_equal(other.replay_buffer.episodes[-1].obs, model.replay_buffer.episodes[-1].obs)
     other.train(gradient_steps=1, batch_size=4)
+    bigger_team = small_model(env=make_vec(n_agents=4))
+    wrong_team_size = r"does not fit this model \(observation 'action_mask' of shape \(3, 4\) in the buffer, \(4, 4\)"
+    with pytest.raises(ValueError, match=wrong_team_size):
+        bigger_team.load_replay_buffer(tmp_path / "buffer.pkl")
 
 
 def test_seeded_runs_are_bit_identical() -> None:

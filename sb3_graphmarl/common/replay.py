@@ -10,6 +10,7 @@ import io
 import pathlib
 from typing import TypeVar
 
+from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.save_util import load_from_pkl
@@ -39,8 +40,27 @@ def load_matching_replay_buffer(
     ):
         if stored != expected:
             raise ValueError(
-                f"the replay buffer was filled with the {what} space {stored}, but this model has "
-                f"{expected}: it comes from another task or team size"
+                f"the replay buffer does not fit this model ({space_difference(what, stored, expected)}): "
+                "it comes from another task or team size"
             )
     buffer.device = model.device
     return buffer
+
+
+def space_difference(what: str, stored: spaces.Space, expected: spaces.Space) -> str:
+    """A short account of how two unequal spaces differ: the first ``Dict`` entry that does, by shape
+    when the shapes differ.
+
+    :param what: the name of the space, for the message
+    :param stored: the buffer's space
+    :param expected: the model's space
+    """
+    if isinstance(stored, spaces.Dict) and isinstance(expected, spaces.Dict):
+        if set(stored.spaces) != set(expected.spaces):
+            stored_keys, expected_keys = sorted(stored.spaces), sorted(expected.spaces)
+            return f"{what} keys {stored_keys} in the buffer, {expected_keys} in the model"
+        key = next(key for key in expected.spaces if stored[key] != expected[key])
+        return space_difference(f"{what} {key!r}", stored[key], expected[key])
+    if stored.shape != expected.shape:
+        return f"{what} of shape {stored.shape} in the buffer, {expected.shape} in the model"
+    return f"{what} space {stored} in the buffer, {expected} in the model"
