@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from _toy_envs import ToyBatchedEnv
 from gymnasium import spaces
 from stable_baselines3.common.save_util import save_to_pkl
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer
@@ -446,3 +447,59 @@ def test_callbacks_and_logger(graph_env, tmp_path):
     assert CountSteps.calls == 50 and model.num_timesteps == 100
     header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
     assert {"train/critic_loss", "train/actor_loss", "train/ent_coef", "rollout/success_rate"} <= set(header)
+
+
+class CorruptAfter(VecEnvWrapper):
+    """Puts a NaN into the observations (``"obs"``) or the reward of team 1 from the ``steps``-th step on."""
+
+    def __init__(self, venv, what: str, steps: int = 30) -> None:
+        super().__init__(venv)
+        self.what, self.steps, self.n_steps = what, steps, 0
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self.n_steps += 1
+        if self.n_steps >= self.steps:
+            if self.what == "obs":
+                obs["obs"][1, 0, 0] = np.nan
+            else:
+                rewards = rewards.astype(np.float64)
+                rewards[1] = np.nan
+                for info in infos:
+                    info.pop("agent_rewards", None)
+        return obs, rewards, dones, infos
+
+
+@pytest.mark.parametrize(
+    ("what", "message"),
+    [
+        ("obs", r"in next observation 'obs' of env slot\(s\) \[1\]"),
+        ("reward", r"in env output 'reward' of env slot\(s\) \[1\]"),
+    ],
+)
+def test_nan_from_the_env_is_refused_before_it_is_stored(flat_env, what, message):
+    model = small_model(MAAC, CorruptAfter(flat_env, what))
+    with pytest.raises(ValueError, match=message):
+        model.learn(200)
+    assert model.num_timesteps == 30 * flat_env.num_envs  # stopped at the step the NaN came in
+    stored = model.replay_buffer.size()
+    for key, values in model.replay_buffer.observations.items():
+        assert np.isfinite(values[:stored].astype(np.float64)).all(), key
+    assert np.isfinite(model.replay_buffer.rewards[:stored]).all()
+
+
+@pytest.mark.parametrize("cls", [MAHGAC, MAAC])
+def test_a_nan_loss_stops_training_with_its_step_and_keeps_the_actor(cls, graph_env, flat_env):
+    model = small_model(cls, graph_env if cls is MAHGAC else flat_env)
+    model.learn(120)
+    actor_before = [p.detach().clone() for p in model.actor.parameters()]
+    with th.no_grad():
+        next(iter(model.critic.q_head.parameters())).fill_(float("nan"))
+    step = model._n_updates + 1
+    with pytest.raises(FloatingPointError, match=f"Non-finite critic loss .* at gradient step {step} "):
+        model.train(gradient_steps=1, batch_size=16)
+    for before, after in zip(actor_before, model.actor.parameters(), strict=True):
+        assert th.equal(before, after)

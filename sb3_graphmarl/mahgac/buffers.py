@@ -19,6 +19,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_graphmarl.common.finite import check_finite_batch
+
 
 class JointReplayBufferSamples(NamedTuple):
     """A minibatch of team transitions.
@@ -162,6 +164,8 @@ class JointReplayBuffer(BaseBuffer):
         :param done: ``(n_envs,)`` episode ends
         :param infos: per-team infos (``agent_rewards``, ``TimeLimit.truncated``)
         """
+        check_finite_batch({key: obs[key] for key in self.observation_keys}, "observation")
+        check_finite_batch({key: next_obs[key] for key in self.observation_keys}, "next observation")
         for key in self.observation_keys:
             self.observations[key][self.pos] = np.asarray(obs[key])
             self.next_observations[key][self.pos] = np.asarray(next_obs[key])
@@ -174,6 +178,7 @@ class JointReplayBuffer(BaseBuffer):
                 if rewards is None
                 else np.asarray(rewards, dtype=np.float32).reshape(self.n_agents)
             )
+        check_finite_batch({"reward": agent_rewards}, "env output")
         if self.full:
             old = self.rewards[self.pos].astype(np.float64)
             self._reward_sum -= old.sum(axis=0)

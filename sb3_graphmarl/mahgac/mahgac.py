@@ -25,6 +25,7 @@ every expectation. Dead agents (``alive == 0``) are left out of the losses and o
 from __future__ import annotations
 
 import io
+import math
 import pathlib
 from typing import Any, ClassVar, TypeVar
 
@@ -40,6 +41,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_graphmarl.common.atomic import AtomicSaveMixin
+from sb3_graphmarl.common.finite import divergence_message
 from sb3_graphmarl.common.joint_layout import prepare_joint_env, random_available_actions
 from sb3_graphmarl.common.replay import load_matching_replay_buffer
 from sb3_graphmarl.mahgac.buffers import JointReplayBuffer, JointReplayBufferSamples
@@ -332,6 +334,11 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
         return loss, entropy
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """Make ``gradient_steps`` updates of critic, actor (and temperature) on ``batch_size`` team steps.
+
+        :raises FloatingPointError: when a loss or a gradient norm is not finite (that network's update is
+            not applied; the critic's of the same step is when only the actor diverged)
+        """
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -356,18 +363,24 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
             q_values = q_values.gather(-1, data.actions.unsqueeze(-1)).squeeze(-1)
             critic_loss = masked_mean((q_values - targets) ** 2, alive) + self.attention_logit_reg * penalty
             attention_penalties.append(penalty.item())
+            critic_losses.append(self._finite("critic loss", critic_loss))
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
-            th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.critic_max_grad_norm * n_agents)
+            self._finite(
+                "critic gradient norm",
+                th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.critic_max_grad_norm * n_agents),
+            )
             self.critic.optimizer.step()
-            critic_losses.append(critic_loss.item())
 
             actor_loss, entropy = self.actor_loss(obs, ent_coef)
+            actor_losses.append(self._finite("actor loss", actor_loss))
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
-            th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.actor_max_grad_norm)
+            self._finite(
+                "actor gradient norm",
+                th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.actor_max_grad_norm),
+            )
             self.actor.optimizer.step()
-            actor_losses.append(actor_loss.item())
             mean_entropy = masked_mean(entropy.detach(), alive)
             entropies.append(mean_entropy.item())
 
@@ -392,6 +405,19 @@ class MAHGAC(AtomicSaveMixin, OffPolicyAlgorithm):
         self.logger.record("train/ent_coef", float(np.mean(ent_coefs)))
         if ent_coef_losses:
             self.logger.record("train/ent_coef_loss", float(np.mean(ent_coef_losses)))
+
+    def _finite(self, what: str, value: th.Tensor) -> float:
+        """``value`` as a float; a NaN or inf stops training before the update it belongs to is applied.
+
+        :raises FloatingPointError: naming ``what``, the gradient step and the env step
+        """
+        number = value.item()
+        if not math.isfinite(number):
+            for optimizer in (self.actor.optimizer, self.critic.optimizer):
+                optimizer.zero_grad()
+            message = divergence_message(what, number, self._n_updates + 1, self.num_timesteps)
+            raise FloatingPointError(message)
+        return number
 
     def learn(  # noqa: PYI019  (typing.Self needs Python 3.11)
         self: SelfMAHGAC,

@@ -29,6 +29,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, configure_logger
 
 from sb3_graphmarl.common.atomic import AtomicSaveMixin
+from sb3_graphmarl.common.finite import divergence_message
 from sb3_graphmarl.common.joint_layout import check_joint_spaces, prepare_joint_env, random_available_actions
 from sb3_graphmarl.common.replay import load_matching_replay_buffer
 from sb3_graphmarl.vd.buffers import VD_LEARNERS, EpisodeBatch, EpisodeReplayBuffer
@@ -546,12 +547,7 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
                 )
 
     def _divergence_message(self, what: str, value: float) -> str:
-        return (
-            f"Non-finite {what} ({value}) at gradient step {self._n_updates + 1} "
-            f"(env step {self.num_timesteps}); "
-            "training stopped before applying the update, so the parameters are those of the previous step. "
-            "Check the rewards and observations for huge values, or lower the learning rate."
-        )
+        return divergence_message(what, value, self._n_updates + 1, self.num_timesteps)
 
     def _update_targets(self) -> None:
         if self.tau < 1.0:

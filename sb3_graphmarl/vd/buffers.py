@@ -16,6 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_graphmarl.common.finite import check_finite_batch
 from sb3_graphmarl.common.joint_layout import JOINT_KEYS, check_joint_spaces
 
 #: who needs the joint layout, in error messages
@@ -152,15 +153,6 @@ class EpisodeReplayBuffer(BaseBuffer):
         """Drop the episodes in progress (call it when the env is reset outside of an episode end)."""
         self._open = [self._empty_record() for _ in range(self.n_envs)]
 
-    @staticmethod
-    def _check_finite(obs: dict[str, np.ndarray], what: str, slots: np.ndarray) -> None:
-        for key in ("obs", "state"):
-            finite = np.isfinite(obs[key]).reshape(len(slots), -1).all(axis=1)
-            if not finite.all():
-                raise ValueError(
-                    f"Non-finite values (NaN/inf) in {what} '{key}' of env slot(s) {slots[~finite].tolist()}."
-                )
-
     def _check_masks(self, action_mask: np.ndarray) -> None:
         empty = ~np.asarray(action_mask, dtype=bool).any(axis=-1)
         if empty.any():
@@ -188,20 +180,15 @@ class EpisodeReplayBuffer(BaseBuffer):
         :param done: ``(n_envs,)`` episode ends (termination or truncation)
         :param infos: per-slot infos; ``TimeLimit.truncated`` marks a truncation
         """
-        self._check_finite(obs, "observation", np.arange(self.n_envs))
+        check_finite_batch({key: obs[key] for key in JOINT_KEYS}, "observation")
         self._check_masks(obs["action_mask"])
         reward = np.asarray(reward, dtype=np.float32).reshape(self.n_envs)
-        if not np.isfinite(reward).all():
-            raise ValueError(
-                f"Non-finite reward in env slot(s) {np.flatnonzero(~np.isfinite(reward)).tolist()}."
-            )
+        check_finite_batch({"reward": reward}, "env output")
         action = np.asarray(action).reshape(self.n_envs, self.n_agents)
         done_slots = np.flatnonzero(done)
         if len(done_slots):
-            self._check_finite(
-                {key: next_obs[key][done_slots] for key in ("obs", "state")},
-                "terminal observation",
-                done_slots,
+            check_finite_batch(
+                {key: next_obs[key][done_slots] for key in JOINT_KEYS}, "terminal observation", done_slots
             )
         for slot in range(self.n_envs):
             record = self._open[slot]
