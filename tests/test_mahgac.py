@@ -342,7 +342,8 @@ def test_replay_buffer_round_trip(graph_env, tmp_path):
     bigger_team = make_joint_vec_env(
         "cooperative_navigation", n_envs=2, seed=0, env_kwargs={"N": 5, "n_max": 5, "max_cycles": 20}
     )
-    with pytest.raises(ValueError, match=r"does not fit this model \(observation 'action_mask' of shape \(3, 5\) in the buffer, \(5, 5\)"):
+    wrong_team_size = r"does not fit this model \(observation 'action_mask' of shape \(3, 5\) in the buffer, \(5, 5\)"
+    with pytest.raises(ValueError, match=wrong_team_size):
         small_model(MAHGAC, bigger_team).load_replay_buffer(tmp_path / "buffer.pkl")
 
 
