@@ -195,6 +195,25 @@ def test_dicg_attention_is_over_the_complete_graph_of_alive_agents():
     assert th.allclose(weights.sum(-1)[alive], th.ones(int(alive.sum())))
 
 
+def test_dicg_computes_live_steps_alone_with_the_messages_and_gradients_of_a_step_by_step_run():
+    th.manual_seed(0)
+    module = DICGModule(D, N).double()
+    obs, alive = episode_batch()
+    obs = obs.double()
+    alive[1, T // 2 :] = False  # padding: steps without any live agent
+    assert (~alive.any(-1)).any()
+    batched = module(obs, alive).messages
+    step_by_step = th.zeros_like(batched)
+    for b in range(B):
+        for t in range(T):
+            step_by_step[b, t] = module(obs[b, t][None, None], alive[b, t][None, None]).messages[0, 0]
+    th.testing.assert_close(batched, step_by_step, rtol=1e-12, atol=1e-12)
+    assert (batched[~alive.any(-1)] == 0).all()
+    grads = [th.autograd.grad(m.square().sum(), list(module.parameters())) for m in (batched, step_by_step)]
+    for expected, actual in zip(*grads, strict=True):
+        th.testing.assert_close(actual, expected, rtol=1e-10, atol=1e-12)
+
+
 def test_g2acg_attention_is_over_the_sampled_neighbourhood():
     th.manual_seed(0)
     module = make("g2acg-official")

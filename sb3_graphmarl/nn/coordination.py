@@ -113,15 +113,20 @@ class DICGModule(_CheckedModule):
 
     def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
         alive = self._check_inputs(obs, alive)
-        pair_mask = _pair_mask(alive)
-        embedding = self.encoder(obs)
+        # A step's message depends on that step alone, and steps without a live agent (the padding of a
+        # batch, most of it on maps whose episodes vary in length) get zeros: compute only the others.
+        live_steps = alive.any(dim=-1)  # (B, T)
+        live = alive[live_steps]  # (S, N)
+        pair_mask = _pair_mask(live)
+        embedding = self.encoder(obs[live_steps])
         weights = self.attention(embedding, pair_mask)
         hidden = embedding
         for conv in self.convs:
             hidden = conv(hidden, weights)
         if self.residual:
             hidden = embedding + hidden
-        messages = self.aggregator(hidden) * alive[..., None]
+        messages = obs.new_zeros(*obs.shape[:3], self.message_dim)
+        messages[live_steps] = self.aggregator(hidden) * live[..., None]
         with th.no_grad():
             stats = {"attention_entropy": float(attention_entropy(weights, pair_mask))}
         return CoordinationOutput(messages, obs.new_zeros(()), stats)
