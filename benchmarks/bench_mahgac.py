@@ -28,7 +28,9 @@ Usage::
     python benchmarks/bench_mahgac.py --device cuda --timesteps 2000000 --out benchmarks/results/mahgac
 
 Results go to ``<out>.json`` (one row per run, written after every run so a long study can be followed
-or resumed with ``--resume``) and ``<out>.md`` (the tables).
+or resumed with ``--resume``) and ``<out>.md`` (the tables). Several processes may share an ``--out``
+(say ``--algos maac`` in one and ``--algos mahgac`` in another, with ``--resume``): each row is added to
+the file as it is then, under a lock.
 
 MAHGAC and MAAC runs save their model and replay buffer every ``--checkpoint-every`` team steps under
 ``<out>_checkpoints/`` (removed once the run has its row), and ``--resume`` takes an interrupted run on from
@@ -48,6 +50,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+try:
+    import fcntl
+except ImportError:  # Windows: no lock, so give each concurrent process its own --out
+    fcntl = None  # type: ignore[assignment]
 
 import graphmarl_envs.mpe  # noqa: F401  (registers the batched MPE tasks)
 import numpy as np
@@ -513,6 +520,22 @@ def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> No
     plt.close(fig)
 
 
+def append_row(json_path: Path, row: dict[str, Any], keep_existing: bool) -> list[dict[str, Any]]:
+    """Add ``row`` to the rows of ``json_path`` (read again now, so that runs of the same study in other
+    processes keep theirs) and write them back atomically, under a lock on ``<json>.lock``.
+
+    :param keep_existing: False to start the file anew with this row
+    :return: all the rows now in the file
+    """
+    with open(json_path.with_name(json_path.name + ".lock"), "w") as lock:
+        if fcntl is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = json.loads(json_path.read_text()) if keep_existing and json_path.exists() else []
+        rows.append(row)
+        write_text_atomically(json_path, json.dumps(rows, indent=1))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -587,9 +610,8 @@ def main() -> None:
 
     json_path, md_path = args.out.with_suffix(".json"), args.out.with_suffix(".md")
     json_path.parent.mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = (
-        json.loads(json_path.read_text()) if (args.resume or args.report) and json_path.exists() else []
-    )
+    keep_existing = args.resume or args.report
+    rows: list[dict[str, Any]] = json.loads(json_path.read_text()) if keep_existing and json_path.exists() else []
     done = {
         (r["algo"], r["task"], r["N"], r["seed"])
         for r in rows
@@ -607,19 +629,21 @@ def main() -> None:
         futures = [pool.submit(run_one, job, args) for job in todo]
         for future in concurrent.futures.as_completed(futures):
             row = future.result()
-            rows.append(row)
+            rows = append_row(json_path, row, keep_existing)  # a long study survives a crash
+            keep_existing = True  # a fresh study replaces the old file with its first row only
             print(
                 f"{row['algo']:9s} {row['task']:24s} N={row['N']:2d} seed={row['seed']}  "
                 f"S={100 * row['success_rate']:5.1f}%  MEL={row['mean_episode_length']:5.1f}  "
                 f"R={row['mean_team_return']:7.2f}  train {row['train_seconds']:7.1f}s",
                 flush=True,
             )
-            write_text_atomically(json_path, json.dumps(rows, indent=1))  # a long study survives a crash
             job = (row["algo"], row["task"], row["N"], row["seed"])
             shutil.rmtree(checkpoint_folder(job, args), ignore_errors=True)  # the run is in the table now
     checkpoints = checkpoint_root(args)
     if checkpoints.is_dir() and not any(checkpoints.iterdir()):
         checkpoints.rmdir()
+    if json_path.exists():  # with the rows other processes of the study added meanwhile
+        rows = json.loads(json_path.read_text())
     algos = column_labels(rows)
     write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))
