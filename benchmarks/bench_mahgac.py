@@ -438,31 +438,34 @@ def markdown(rows: Sequence[dict[str, Any]], algos: Sequence[str]) -> str:
     """One table per metric: a row per (task, N), a column per algorithm (per soft-AC setting when a study
     has several, see :func:`column_labels`), mean ± std over seeds."""
     cells = group_cells(rows)
+    full = max((len(cell) for cell in cells.values()), default=0)  # seeds of a complete cell
+    header = ["| task | N | " + " | ".join(algos) + " |", "|" + "---|" * (2 + len(algos))]
     lines: list[str] = []
     for key, title, scale in METRICS:
-        lines += [f"**{title}**, mean ± std over seeds", "", "| task | N | " + " | ".join(algos) + " |"]
-        lines.append("|" + "---|" * (2 + len(algos)))
+        lines += [f"**{title}**, mean ± std over seeds", "", *header]
         for task, n_agents in table_rows(rows):
             parts = []
             for algo in algos:
                 mean, std, count = cell_statistics(cells.get((task, n_agents, algo), []), key)
-                parts.append("–" if count == 0 else f"{scale * mean:.1f} ± {scale * std:.1f}")
+                seeds_note = f" ({count} of {full} seeds)" if 0 < count < full else ""
+                parts.append("–" if count == 0 else f"{scale * mean:.1f} ± {scale * std:.1f}{seeds_note}")
             lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
         lines.append("")
+    lines += ["**Training minutes per run**, median over seeds", "", *header]
+    for task, n_agents in table_rows(rows):
+        parts = []
+        for algo in algos:
+            cell = cells.get((task, n_agents, algo), [])
+            parts.append(f"{np.median([row['train_seconds'] for row in cell]) / 60:.1f}" if cell else "–")
+        lines.append(f"| {task} | {n_agents} | " + " | ".join(parts) + " |")
+    lines.append("")
     seeds = sorted({row["seed"] for row in rows})
     profiles = sorted({soft_ac_variant(row) for row in rows if row["algo"] in SOFT_AC_ALGOS})
     timesteps = sorted({row["timesteps"] for row in rows})
-    seconds_at_3: dict[str, list[float]] = {}
-    for (_, n_agents, column), cell in cells.items():
-        if n_agents == 3:
-            seconds_at_3.setdefault(column, []).extend(row["train_seconds"] for row in cell)
-    minutes = {label: np.median(seconds_at_3[label]) / 60 for label in algos if label in seconds_at_3}
     lines += [
         f"Seeds {seeds}; team steps per run {timesteps}; device {rows[0]['device'] if rows else '-'}; "
         f"{rows[0]['eval_episodes'] if rows else '-'} greedy test episodes per run on unseen seeds; "
         f"soft actor-critic settings {'; '.join(profiles) or '-'}.",
-        "Median training minutes per run at N = 3: "
-        + ", ".join(f"{algo} {value:.1f}" for algo, value in minutes.items()),
     ]
     return "\n".join(lines) + "\n"
 
