@@ -18,12 +18,9 @@ def bench():
     return module
 
 
-def append_rows(path: str, first: int, count: int) -> None:
-    spec = importlib.util.spec_from_file_location("bench_mahgac", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def append_rows(bench, path: Path, first: int, count: int) -> None:
     for seed in range(first, first + count):
-        module.append_row(Path(path), {"seed": seed}, keep_existing=True)
+        bench.append_row(path, {"seed": seed}, keep_existing=True)
 
 
 def test_a_fresh_study_replaces_the_file_and_later_rows_keep_the_others(bench, tmp_path):
@@ -36,10 +33,11 @@ def test_a_fresh_study_replaces_the_file_and_later_rows_keep_the_others(bench, t
     assert json.loads(path.read_text()) == rows
 
 
-def test_concurrent_processes_lose_no_row(tmp_path):
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork")
+def test_concurrent_processes_lose_no_row(bench, tmp_path):
     path = tmp_path / "table.json"
-    context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=append_rows, args=(str(path), 100 * k, 50)) for k in range(3)]
+    context = multiprocessing.get_context("fork")  # the children only write JSON: no torch state matters
+    workers = [context.Process(target=append_rows, args=(bench, path, 100 * k, 50)) for k in range(3)]
     for worker in workers:
         worker.start()
     for worker in workers:
