@@ -238,10 +238,11 @@ def test_replay_buffer_round_trip(tmp_path) -> None:
         bigger_team.load_replay_buffer(tmp_path / "buffer.pkl")
 
 
-def test_seeded_runs_are_bit_identical() -> None:
+@pytest.mark.parametrize("coordination", ["none", "dicg", "gacg", "g2acg"])
+def test_seeded_runs_are_bit_identical(coordination: str) -> None:
     runs = []
     for _ in range(2):
-        model = small_model(policy_kwargs=dict(coordination="g2acg"))
+        model = small_model(policy_kwargs=dict(coordination=coordination))
         model.learn(100)
         runs.append(parameters_of(model))
     for a, b in zip(*runs, strict=True):
