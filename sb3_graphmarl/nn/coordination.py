@@ -356,12 +356,26 @@ class GroupGraphModule(_CheckedModule):
             "groups_used": (sizes > 0).sum() / n_grouped,
         }
 
+    def _messages(
+        self, obs: th.Tensor, alive: th.Tensor, last_step: bool
+    ) -> tuple[th.Tensor, SampledGraph, th.Tensor, dict[str, th.Tensor]]:
+        """Messages of every step, or of the final one only (``last_step``: the graph needs the history
+        only for the group divider's window, so the rest is computed for that step alone).
+
+        :return: messages, the sampled graph, ``alive`` of the steps computed, propagation diagnostics
+        """
+        has_window = full_window(alive, self.window)
+        groups = self.divide_groups(obs, alive, last_step=last_step)
+        if last_step:
+            has_window, obs, alive = has_window[:, -1:], obs[:, -1:], alive[:, -1:]
+        embedding = self.feature_extractor(obs)
+        graph = self.graph_from_groups(embedding, alive, groups, has_window)
+        messages, propagation_stats = self.propagate(embedding, graph, alive)
+        return messages * alive[..., None], graph, alive, propagation_stats
+
     def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
         alive = self._check_inputs(obs, alive)
-        embedding = self.feature_extractor(obs)
-        graph = self.sample_graph(obs, embedding, alive)
-        messages, propagation_stats = self.propagate(embedding, graph, alive)
-        messages = messages * alive[..., None]
+        messages, graph, _, propagation_stats = self._messages(obs, alive, last_step=False)
         aux_loss = self.group_loss(messages, graph, alive)
         with th.no_grad():
             stats = {**self.graph_stats(graph, alive), **propagation_stats}
@@ -371,19 +385,11 @@ class GroupGraphModule(_CheckedModule):
         return CoordinationOutput(messages, aux_loss, dict(zip(names, values.tolist())))
 
     def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
-        """The final step's messages: its graph needs the history only for the group divider's window, so
-        the rest is computed for that step alone, not for all ``window + 1`` steps of an acting history
-        as :meth:`forward` would. Same distribution as ``forward(...).messages[:, -1:]``;
-        the random edge draws differ, as they cover one step instead of all.
+        """The final step's messages, computed for that step alone rather than for all ``window + 1``
+        steps of an acting history as :meth:`forward` would. Same distribution as
+        ``forward(...).messages[:, -1:]``; the random edge draws differ, as they cover one step, not all.
         """
-        alive = self._check_inputs(obs, alive)
-        has_window = full_window(alive, self.window)[:, -1:]
-        groups = self.divide_groups(obs, alive, last_step=True)
-        obs, alive = obs[:, -1:], alive[:, -1:]
-        embedding = self.feature_extractor(obs)
-        graph = self.graph_from_groups(embedding, alive, groups, has_window)
-        messages, _ = self.propagate(embedding, graph, alive)
-        return messages * alive[..., None]
+        return self._messages(obs, self._check_inputs(obs, alive), last_step=True)[0]
 
 
 def _message_dim(obs_dim: int, message_coef: float, multiple: int = 1) -> int:
