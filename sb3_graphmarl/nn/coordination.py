@@ -358,11 +358,11 @@ class GroupGraphModule(_CheckedModule):
 
     def _messages(
         self, obs: th.Tensor, alive: th.Tensor, last_step: bool
-    ) -> tuple[th.Tensor, SampledGraph, th.Tensor, dict[str, th.Tensor]]:
+    ) -> tuple[th.Tensor, SampledGraph, dict[str, th.Tensor]]:
         """Messages of every step, or of the final one only (``last_step``: the graph needs the history
         only for the group divider's window, so the rest is computed for that step alone).
 
-        :return: messages, the sampled graph, ``alive`` of the steps computed, propagation diagnostics
+        :return: messages, the sampled graph and the propagation's diagnostics
         """
         has_window = full_window(alive, self.window)
         groups = self.divide_groups(obs, alive, last_step=last_step)
@@ -371,11 +371,11 @@ class GroupGraphModule(_CheckedModule):
         embedding = self.feature_extractor(obs)
         graph = self.graph_from_groups(embedding, alive, groups, has_window)
         messages, propagation_stats = self.propagate(embedding, graph, alive)
-        return messages * alive[..., None], graph, alive, propagation_stats
+        return messages * alive[..., None], graph, propagation_stats
 
     def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
         alive = self._check_inputs(obs, alive)
-        messages, graph, _, propagation_stats = self._messages(obs, alive, last_step=False)
+        messages, graph, propagation_stats = self._messages(obs, alive, last_step=False)
         aux_loss = self.group_loss(messages, graph, alive)
         with th.no_grad():
             stats = {**self.graph_stats(graph, alive), **propagation_stats}
