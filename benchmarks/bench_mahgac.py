@@ -45,7 +45,9 @@ import concurrent.futures
 import json
 import math
 import multiprocessing
+import os
 import shutil
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -523,6 +525,18 @@ def plot(rows: Sequence[dict[str, Any]], algos: Sequence[str], path: Path) -> No
     plt.close(fig)
 
 
+def exit_with_parent(parent_pid: int, poll_seconds: float = 5.0) -> None:
+    """Worker initializer: end this worker when the study process that started it is gone (killed), so
+    that no orphan goes on training and writing checkpoints that a resumed study would also write."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_seconds)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def append_row(json_path: Path, row: dict[str, Any], keep_existing: bool) -> list[dict[str, Any]]:
     """Add ``row`` to the rows of ``json_path`` (read again now, so that runs of the same study in other
     processes keep theirs) and write them back atomically, under a lock on ``<json>.lock``.
@@ -628,7 +642,9 @@ def main() -> None:
         parser.error(f"--report: no rows in {json_path}")
     todo = [] if args.report else [job for job in jobs if job not in done]
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no torch state crosses a fork
-    with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+    with concurrent.futures.ProcessPoolExecutor(
+        args.jobs, mp_context=context, initializer=exit_with_parent, initargs=(os.getpid(),)
+    ) as pool:
         futures = [pool.submit(run_one, job, args) for job in todo]
         for future in concurrent.futures.as_completed(futures):
             row = future.result()

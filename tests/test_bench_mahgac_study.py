@@ -1,8 +1,12 @@
-"""The row file of benchmarks/bench_mahgac.py: several processes of one study keep each other's rows."""
+"""benchmarks/bench_mahgac.py as a long study: processes sharing its row file keep each other's rows, and
+its workers do not outlive it."""
 
 import importlib.util
 import json
 import multiprocessing
+import os
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -45,3 +49,32 @@ def test_concurrent_processes_lose_no_row(bench, tmp_path):
         assert worker.exitcode == 0
     seeds = sorted(row["seed"] for row in json.loads(path.read_text()))
     assert seeds == sorted(100 * k + i for k in range(3) for i in range(50))
+
+
+def gone(pid: int) -> bool:
+    """The process has ended (a zombie waiting for its new parent to reap it counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc, uses fork")
+def test_a_worker_ends_when_its_study_process_is_gone(bench):
+    read, write = os.pipe()
+    study = os.fork()
+    if study == 0:
+        study_pid = os.getpid()
+        worker = os.fork()
+        if worker == 0:
+            bench.exit_with_parent(study_pid, poll_seconds=0.05)
+            time.sleep(30)  # a run that would go on without its study
+            os._exit(0)
+        os.write(write, str(worker).encode())
+        os._exit(0)  # the study is killed
+    os.waitpid(study, 0)
+    worker = int(os.read(read, 32))
+    deadline = time.monotonic() + 10
+    while not gone(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert gone(worker)
