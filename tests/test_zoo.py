@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import graphmarl_envs  # noqa: F401  (registers the gymnasium ids)
@@ -489,7 +490,7 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
     def no_training(*args, **kwargs):
         raise AssertionError("a finished run was trained again")
 
-    monkeypatch.setattr(benchmark.subprocess, "run", no_training)
+    monkeypatch.setattr(benchmark, "run_training", no_training)
     assert run_suite(suite, str(tmp_path), extra_args=train_args, resume=True) == [first]
     # Another command (here: more test episodes) is a different run, so it trains, and a warning says why.
     with pytest.warns(UserWarning, match="finished with another command"), pytest.raises(
@@ -516,7 +517,7 @@ def test_benchmark_record_restores_a_lost_log_folder_for_resume(tmp_path, monkey
     def no_training(*args, **kwargs):
         raise AssertionError("a recorded run was trained again")
 
-    monkeypatch.setattr(benchmark.subprocess, "run", no_training)
+    monkeypatch.setattr(benchmark, "run_training", no_training)
     assert run_suite(suite, str(logs), extra_args=train_args, resume=True) == [first]
     assert [int(t) for t in np.load(logs / run / "evaluations.npz")["timesteps"]] == [150, 300]
 
@@ -599,3 +600,29 @@ def test_training_from_a_stored_trial_keeps_the_files_untuned_options(tmp_path):
     assert policy_kwargs["coordination_kwargs"]["heads"] == trial.params["heads"]
     assert policy_kwargs["coordination_kwargs"]["mode"] == "official"  # from zoo/g2acg.yml, not tuned
     assert policy_kwargs["mixer_kwargs"] == dict(mixing_embed_dim=32, hypernet_layers=2, hypernet_embed=64)
+
+
+TERMINATED_BENCHMARK = """
+import time
+from concurrent.futures import ThreadPoolExecutor
+from sb3_graphmarl.zoo import benchmark
+with ThreadPoolExecutor(1) as pool, benchmark.trainings_end_with_this_process():
+    future = pool.submit(benchmark.run_training, ["sleep", "60"])
+    while not benchmark._RUNNING:
+        time.sleep(0.01)
+    print(next(iter(benchmark._RUNNING)).pid, flush=True)
+    future.result()
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGTERM and sleep are POSIX")
+def test_a_terminated_benchmark_stops_its_trainings():
+    import signal
+    import subprocess
+
+    runner = subprocess.Popen([sys.executable, "-c", TERMINATED_BENCHMARK], stdout=subprocess.PIPE, text=True)
+    training = int(runner.stdout.readline())
+    runner.send_signal(signal.SIGTERM)
+    assert runner.wait(timeout=30) == 128 + signal.SIGTERM
+    with pytest.raises(ProcessLookupError):  # ended and reaped, not left running on its own
+        os.kill(training, 0)

@@ -18,16 +18,19 @@ committed as it goes. Copying ``DIR`` back into a lost log folder lets ``--resum
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import json
 import os
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -104,9 +107,52 @@ def latest_run_folder(log_folder: str, algo: str, env: str) -> str | None:
     return max(folders, key=lambda path: int(path.rpartition("_")[2])) if folders else None
 
 
+#: Training processes started by :func:`run_training` that are still running.
+_RUNNING: set[subprocess.Popen] = set()
+_RUNNING_LOCK = threading.Lock()
+
+
+def run_training(command: list[str]) -> subprocess.CompletedProcess:
+    """Run one training command to its end (as ``subprocess.run`` with captured output), known to
+    :func:`trainings_end_with_this_process` while it runs."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with _RUNNING_LOCK:
+        _RUNNING.add(process)
+    try:
+        stdout, stderr = process.communicate()
+    finally:
+        with _RUNNING_LOCK:
+            _RUNNING.discard(process)
+    return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
+
+
+@contextlib.contextmanager
+def trainings_end_with_this_process() -> Iterator[None]:
+    """Stop the running trainings when the block is left by an error, Ctrl-C or (in the main thread) a
+    SIGTERM, rather than leave them running on their own with nobody to record them."""
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if in_main_thread else None
+
+    def on_sigterm(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    if in_main_thread:
+        signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    except BaseException:
+        with _RUNNING_LOCK:
+            for process in _RUNNING:
+                process.terminate()
+        raise
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def _run_one(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object]:
     start = time.perf_counter()
-    completed = subprocess.run(command, capture_output=True, text=True)
+    completed = run_training(command)
     seconds = time.perf_counter() - start
     succeeded = completed.returncode == 0
     row: dict[str, object] = dict(
@@ -221,7 +267,8 @@ def run_suite(
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     commands = run_commands(suite, log_folder, extra_args)
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
+    # Left in this order, the trainings are stopped before the pool waits for them.
+    with ThreadPoolExecutor(max_workers=jobs) as pool, trainings_end_with_this_process():
         pending = []
         for algo, env, seed, command in commands:
             row = finished_row(algo, env, seed, command, log_folder) if resume else None
