@@ -295,10 +295,19 @@ class GroupGraphModule(_CheckedModule):
     def _noise(self, like: th.Tensor) -> th.Tensor:
         return th.randn_like(like) if self.stochastic_graph else th.zeros_like(like)
 
-    def sample_graph(self, obs: th.Tensor, embedding: th.Tensor, alive: th.Tensor) -> SampledGraph:
-        """Draw the sparse group-aware graph of every step."""
-        groups = self.divide_groups(obs, alive)
-        return self.graph_from_groups(embedding, alive, groups, full_window(alive, self.window))
+    def sample_graph(
+        self, obs: th.Tensor, embedding: th.Tensor, alive: th.Tensor, last_step: bool = False
+    ) -> SampledGraph:
+        """Draw the sparse group-aware graph of every step.
+
+        :param last_step: of the final step only: ``obs`` and ``alive`` hold the divider's history, and
+            ``embedding`` that step's f_ext features ``(B, 1, N, embed_dim)``
+        """
+        groups = self.divide_groups(obs, alive, last_step=last_step)
+        has_window = full_window(alive, self.window)
+        if last_step:
+            has_window, alive = has_window[:, -1:], alive[:, -1:]
+        return self.graph_from_groups(embedding, alive, groups, has_window)
 
     def graph_from_groups(
         self, embedding: th.Tensor, alive: th.Tensor, groups: th.Tensor, has_window: th.Tensor
@@ -364,12 +373,9 @@ class GroupGraphModule(_CheckedModule):
 
         :return: messages, the sampled graph and the propagation's diagnostics
         """
-        has_window = full_window(alive, self.window)
-        groups = self.divide_groups(obs, alive, last_step=last_step)
-        if last_step:
-            has_window, obs, alive = has_window[:, -1:], obs[:, -1:], alive[:, -1:]
-        embedding = self.feature_extractor(obs)
-        graph = self.graph_from_groups(embedding, alive, groups, has_window)
+        embedding = self.feature_extractor(obs[:, -1:] if last_step else obs)
+        graph = self.sample_graph(obs, embedding, alive, last_step)
+        alive = alive[:, -1:] if last_step else alive
         messages, propagation_stats = self.propagate(embedding, graph, alive)
         return messages * alive[..., None], graph, propagation_stats
 

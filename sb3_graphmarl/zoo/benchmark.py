@@ -132,6 +132,8 @@ def trainings_end_with_this_process() -> Iterator[None]:
     SIGTERM, rather than leave them running on their own with nobody to record them."""
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGTERM) if in_main_thread else None
+    if previous is None:  # a handler not set from Python: restore the default one
+        previous = signal.SIG_DFL
 
     def on_sigterm(signum: int, frame: object) -> None:
         raise SystemExit(128 + signum)
