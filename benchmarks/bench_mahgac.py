@@ -46,7 +46,6 @@ import json
 import math
 import multiprocessing
 import os
-import shutil
 import threading
 import time
 from collections.abc import Sequence
@@ -66,6 +65,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_graphmarl.common.atomic import write_text_atomically
+from sb3_graphmarl.common.checkpoints import CheckpointFolder
 from sb3_graphmarl.common.hgat_policy import HGATPolicy
 from sb3_graphmarl.common.joint_layout import random_available_actions
 from sb3_graphmarl.common.vec_env import make_joint_vec_env, make_shared_vec_env
@@ -298,24 +298,21 @@ def learn_with_checkpoints(
 
     :return: the trained model, the training seconds (summed over sittings) and the resume points
     """
-    folder = checkpoint_folder(job, args)
-    progress_path = folder / "progress.json"
+    checkpoints = CheckpointFolder(checkpoint_folder(job, args))
     train_seconds, resumed_at = 0.0, []
-    if not args.resume and folder.exists():
-        shutil.rmtree(folder)  # left by an earlier study, which this one (without --resume) replaces
-    if progress_path.exists():
-        progress = json.loads(progress_path.read_text())
+    if not args.resume:
+        checkpoints.remove()  # left by an earlier study, which this one (without --resume) replaces
+    checkpoint = checkpoints.latest()
+    if checkpoint is not None:
+        progress = checkpoint.progress
         if progress["settings"] != run_settings(args):
             raise ValueError(
-                f"the checkpoint in {folder} was made with {progress['settings']}, not {run_settings(args)}: "
-                "delete it, or give this study another --out"
+                f"the checkpoint in {checkpoints.path} was made with {progress['settings']}, not "
+                f"{run_settings(args)}: delete it, or give this study another --out"
             )
-        step_folder = folder / progress["checkpoint"]
-        env = model.get_env()
-        model = type(model).load(step_folder / "model.zip", env=env, device=args.device)
-        model.load_replay_buffer(step_folder / "replay_buffer.pkl")
+        model = checkpoint.load(type(model), env=model.get_env(), device=args.device)
         train_seconds, resumed_at = progress["train_seconds"], [*progress["resumed_at"], model.num_timesteps]
-        print(f"{job}: resuming at team step {model.num_timesteps} from {step_folder}", flush=True)
+        print(f"{job}: resuming at team step {model.num_timesteps} from {checkpoint.folder}", flush=True)
     # Whole vector steps per chunk, so that the chunk ends match an uninterrupted run's steps.
     chunk = max(1, args.checkpoint_every // args.n_envs) * args.n_envs
     while model.num_timesteps < args.timesteps:
@@ -324,19 +321,8 @@ def learn_with_checkpoints(
         train_seconds += time.perf_counter() - start
         if model.num_timesteps >= args.timesteps:
             break
-        step_folder = folder / f"step_{model.num_timesteps}"
-        model.save(step_folder / "model.zip")
-        model.save_replay_buffer(step_folder / "replay_buffer.pkl")
-        progress = {
-            "settings": run_settings(args),
-            "checkpoint": step_folder.name,
-            "train_seconds": train_seconds,
-            "resumed_at": resumed_at,
-        }
-        write_text_atomically(progress_path, json.dumps(progress, indent=1))
-        for stale in folder.glob("step_*"):
-            if stale != step_folder:
-                shutil.rmtree(stale)
+        progress = {"settings": run_settings(args), "train_seconds": train_seconds, "resumed_at": resumed_at}
+        checkpoints.save(model, progress)
     return model, train_seconds, resumed_at
 
 
@@ -657,7 +643,7 @@ def main() -> None:
                 flush=True,
             )
             job = (row["algo"], row["task"], row["N"], row["seed"])
-            shutil.rmtree(checkpoint_folder(job, args), ignore_errors=True)  # the run is in the table now
+            CheckpointFolder(checkpoint_folder(job, args)).remove()  # the run is in the table now
     checkpoints = checkpoint_root(args)
     if checkpoints.is_dir() and not any(checkpoints.iterdir()):
         checkpoints.rmdir()

@@ -78,3 +78,39 @@ def test_a_worker_ends_when_its_study_process_is_gone(bench):
     while not gone(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert gone(worker)
+
+
+def test_a_cut_off_run_goes_on_from_its_last_checkpoint(bench, tmp_path, monkeypatch, capsys):
+    """``learn_with_checkpoints``: after a crash, ``--resume`` loads the last checkpoint, trains the steps
+    left, and lists where it resumed; without ``--resume`` a left checkpoint is discarded."""
+    import argparse
+
+    args = argparse.Namespace(
+        out=tmp_path / "study", resume=False, checkpoint_every=96, n_envs=12, timesteps=288, profile="cpu",
+        no_agent_id=True, quick=True, device="cpu",
+    )
+    job = ("maac", "cooperative_navigation", 3, 0)
+    save = bench.CheckpointFolder.save
+    saves = []
+
+    def save_then_crash(self, model, progress):
+        if saves:
+            raise KeyboardInterrupt("power cut")
+        saves.append(model.num_timesteps)
+        return save(self, model, progress)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(bench.CheckpointFolder, "save", save_then_crash)
+        model, _ = bench.build(*job[:3], args.n_envs, job[3], True, "cpu", "cpu", False)
+        with pytest.raises(KeyboardInterrupt):
+            bench.learn_with_checkpoints(model, job, args)
+    assert saves == [96]
+    args.resume = True
+    model, _ = bench.build(*job[:3], args.n_envs, job[3], True, "cpu", "cpu", False)
+    model, seconds, resumed_at = bench.learn_with_checkpoints(model, job, args)
+    assert "resuming at team step 96" in capsys.readouterr().out
+    assert resumed_at == [96] and model.num_timesteps == 288 and seconds > 0
+    args.resume = False  # a new study: the checkpoint left (at 192) is not taken
+    model, _ = bench.build(*job[:3], args.n_envs, job[3], True, "cpu", "cpu", False)
+    model, _, resumed_at = bench.learn_with_checkpoints(model, job, args)
+    assert resumed_at == [] and model.num_timesteps == 288

@@ -26,6 +26,7 @@ no-op, and ``info["active"]`` is False for every transition it makes while dead,
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -49,6 +50,7 @@ from graphmarl_envs.joint import (
 from graphmarl_envs.registry import batched_names, is_batched_name
 from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
+from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
@@ -503,7 +505,33 @@ class EpisodeStatsVecMonitor(VecMonitor):
 
     SB3's ``VecMonitor`` requires every keyword in every final info; third-party envs report their
     extra keys (``battle_won``, ``is_success``) only sometimes, so missing ones are left out here.
+
+    :param venv: the env to monitor
+    :param filename: monitor file (or folder for ``monitor.csv``); None writes none
+    :param info_keywords: final-info keys to record beside return, length and time
+    :param append: add to an existing file instead of starting it anew (a resumed run; its times then
+        count from this sitting's start)
     """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        filename: str | None = None,
+        info_keywords: tuple[str, ...] = (),
+        append: bool = False,
+    ) -> None:
+        super().__init__(venv, filename=None if append else filename, info_keywords=info_keywords)
+        if append and filename:
+            # ResultsWriter's own naming: a folder gets monitor.csv, another path the .monitor.csv suffix.
+            path = filename if filename.endswith(Monitor.EXT) else (
+                os.path.join(filename, Monitor.EXT) if os.path.isdir(filename) else f"{filename}.{Monitor.EXT}"
+            )
+            self.results_writer = ResultsWriter(
+                filename,
+                header={"t_start": self.t_start, "env_id": str(venv.spec.id if getattr(venv, "spec", None) else None)},
+                extra_keys=info_keywords,
+                override_existing=not os.path.isfile(path),
+            )
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()

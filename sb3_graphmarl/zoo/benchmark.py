@@ -8,7 +8,12 @@ return, wall time, run folder and command; the learning curves of the suite are 
 
 A finished run leaves its row in ``benchmark_row.json`` inside its run folder. With ``--resume`` a grid
 too long for one sitting goes on where it stopped: runs whose latest folder holds a row with the same
-command are taken from there, and only the others (never started, failed, or cut off) are run.
+command are taken from there, and only the others (never started, failed, or cut off) are run. With
+``--checkpoint-every K`` each run saves a checkpoint every K env steps (``train --checkpoint-every``), and
+``--resume`` then takes a cut-off run on from its last checkpoint (``train --resume``) instead of
+training it again; its row sums the wall time of its sittings (up to the checkpoint each resumed from)
+and lists the steps it resumed at. Neither flag is part of a row's command: they decide how a run is
+split into sittings, not what it trains.
 
 ``--record DIR`` keeps a copy of each finished run's light files (its row, ``evaluations.npz`` and the
 RL Zoo config files: kilobytes, no models) in ``DIR``, laid out as in the log folder, so a long suite can be
@@ -38,12 +43,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sb3_graphmarl.common.atomic import write_text_atomically
+from sb3_graphmarl.zoo.train import latest_run_folder, run_checkpoints, run_identity
 
 if TYPE_CHECKING:
     from sb3_graphmarl.zoo.plot import Run
 
 PAPER_MAPS = ("2s3z", "3s5z", "8m", "8m_vs_9m")
 VD_ALGOS = ("qmix", "dicg", "gacg", "g2acg")
+#: A run's command after the Python executable, before the train flags.
+TRAIN = ("-m", "sb3_graphmarl.zoo", "train")
 NO_EVALUATION = dict(win_rate="", mean_return="", timesteps="")
 #: File in a finished run's folder holding its table row.
 ROW_FILE = "benchmark_row.json"
@@ -92,19 +100,13 @@ def run_commands(
     """``(algo, env, seed, command)`` for each run of ``suite``."""
     return [
         (algo, env, seed, [
-            sys.executable, "-m", "sb3_graphmarl.zoo", "train", "--algo", algo, "--env", env, "--seed", str(seed),
+            sys.executable, *TRAIN, "--algo", algo, "--env", env, "--seed", str(seed),
             "-n", str(suite.n_timesteps), "-f", os.path.join(log_folder, f"seed_{seed}"), *extra_args,
         ])
         for env in suite.envs
         for algo in suite.algos
         for seed in suite.seeds
     ]
-
-
-def latest_run_folder(log_folder: str, algo: str, env: str) -> str | None:
-    """The newest RL Zoo run folder of ``algo`` on ``env`` under ``log_folder``."""
-    folders = glob.glob(os.path.join(log_folder, algo, env.replace("/", "-") + "_[0-9]*"))
-    return max(folders, key=lambda path: int(path.rpartition("_")[2])) if folders else None
 
 
 #: Training processes started by :func:`run_training` that are still running.
@@ -152,17 +154,36 @@ def trainings_end_with_this_process() -> Iterator[None]:
             signal.signal(signal.SIGTERM, previous)
 
 
-def _run_one(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object]:
+def interrupted_run(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object] | None:
+    """The checkpoint record (``progress.json``) of the latest run of ``(algo, env, seed)`` if that run was
+    cut off after a checkpoint made by this same command, else None."""
+    folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+    checkpoint = run_checkpoints(folder).latest() if folder else None
+    if checkpoint is None or checkpoint.progress.get("run_identity") != run_identity(command[1 + len(TRAIN) :]):
+        return None
+    return checkpoint.progress
+
+
+def _run_one(
+    algo: str, env: str, seed: int, command: list[str], log_folder: str, resume: bool = False
+) -> dict[str, object]:
+    progress = interrupted_run(algo, env, seed, command, log_folder) if resume else None
     start = time.perf_counter()
-    completed = run_training(command)
-    seconds = time.perf_counter() - start
+    completed = run_training([*command, "--resume"] if progress is not None else command)
+    seconds = time.perf_counter() - start + (progress["wall_seconds"] if progress is not None else 0.0)
     succeeded = completed.returncode == 0
     row: dict[str, object] = dict(
         algo=algo, env=env, seed=seed, status="ok" if succeeded else f"failed ({completed.returncode})"
     )
     folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
     row.update(_final_evaluation(folder) if succeeded and folder else dict(NO_EVALUATION))
-    row.update(seconds=round(seconds, 1), run_folder=folder or "", command=_display_command(command))
+    resumed_at = [*progress["resumed_at"], progress["timesteps"]] if progress is not None else []
+    row.update(
+        seconds=round(seconds, 1),
+        resumed_at=" ".join(map(str, resumed_at)),
+        run_folder=folder or "",
+        command=_display_command(command),
+    )
     if completed.returncode != 0:
         print(completed.stderr[-2000:], file=sys.stderr)
     elif folder:
@@ -183,7 +204,9 @@ def finished_runs(rows: Sequence[dict]) -> list[Run]:
 
 
 def _display_command(command: Sequence[str]) -> str:
-    return shlex.join(["python", *command[1:]])
+    """The run's command as a row shows it: ``python -m ...``, without the train flags that only split it
+    into sittings."""
+    return shlex.join(["python", *TRAIN]) + " " + run_identity(command[1 + len(TRAIN) :])
 
 
 def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object] | None:
@@ -244,11 +267,11 @@ def _final_evaluation(folder: str) -> dict[str, object]:
 
 
 def markdown_table(rows: Sequence[dict[str, object]]) -> str:
-    """Rows as a markdown table (commands in code spans)."""
-    keys = list(rows[0])
+    """Rows as a markdown table (commands in code spans); a column missing from a row (an older row) is empty."""
+    keys = list(dict.fromkeys(key for row in rows for key in row))
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     for row in rows:
-        cells = [f"`{row[key]}`" if key == "command" else str(row[key]) for key in keys]
+        cells = [f"`{row[key]}`" if key == "command" else str(row.get(key, "")) for key in keys]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -260,21 +283,28 @@ def run_suite(
     extra_args: Sequence[str] = (),
     resume: bool = False,
     record_folder: str | None = None,
+    checkpoint_every: int = 0,
 ) -> list[dict[str, object]]:
     """Run every cell of ``suite`` (``jobs`` processes at once); return the table rows in grid order.
 
-    :param resume: take the runs that already finished with the same command from their folders
+    :param resume: take the runs that already finished with the same command from their folders, and go
+        on with those cut off after a checkpoint
     :param record_folder: where :func:`record_run` copies each finished run as soon as its row is known
+    :param checkpoint_every: env steps between checkpoints of each run (0: none)
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
+    if checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
+    if checkpoint_every:
+        extra_args = [*extra_args, "--checkpoint-every", str(checkpoint_every)]
     commands = run_commands(suite, log_folder, extra_args)
     # Left in this order, the trainings are stopped before the pool waits for them.
     with ThreadPoolExecutor(max_workers=jobs) as pool, trainings_end_with_this_process():
         pending = []
         for algo, env, seed, command in commands:
             row = finished_row(algo, env, seed, command, log_folder) if resume else None
-            pending.append(row if row is not None else pool.submit(_run_one, algo, env, seed, command, log_folder))
+            pending.append(row if row is not None else pool.submit(_run_one, algo, env, seed, command, log_folder, resume))
         rows = []
         for item in pending:
             row = item if isinstance(item, dict) else item.result()
@@ -302,7 +332,12 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     parser.add_argument("-o", "--output", default="benchmark_results", help="stem of the .md/.csv/.png outputs")
     parser.add_argument("--train-args", default="", help="extra train flags, quoted (e.g. \"--eval-freq 5000\")")
     parser.add_argument(
-        "--resume", action="store_true", help="keep the runs that already finished with the same command"
+        "--resume",
+        action="store_true",
+        help="keep the runs that already finished with the same command, go on with those cut off after a checkpoint",
+    )
+    parser.add_argument(
+        "--checkpoint-every", type=int, default=0, metavar="K", help="env steps between checkpoints of each run (0: none)"
     )
     parser.add_argument(
         "--record", default=None, metavar="DIR", help="copy each finished run's row, evaluations and config to DIR"
@@ -322,7 +357,15 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     if "--num-threads" not in train_args:
         # parallel runs share the cores: oversubscribed torch threads slow small ops down many times
         train_args += ["--num-threads", str(max(1, (os.cpu_count() or 1) // max(args.jobs, 1)))]
-    rows = run_suite(suite, args.log_folder, args.jobs, train_args, resume=args.resume, record_folder=args.record)
+    rows = run_suite(
+        suite,
+        args.log_folder,
+        args.jobs,
+        train_args,
+        resume=args.resume,
+        record_folder=args.record,
+        checkpoint_every=args.checkpoint_every,
+    )
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     write_csv(rows, f"{args.output}.csv")
     with open(f"{args.output}.md", "w") as handle:

@@ -21,6 +21,16 @@ agent-steps, and one episode per agent; the manager keeps the zoo's units those 
 ``N`` before ``learn``), and ``evaluations.npz`` holds one record per *team* episode at team-step
 ``timesteps``, so curves of both layouts share one x-axis. ``--eval-episodes`` counts team episodes.
 
+Runs longer than one sitting (``train --checkpoint-every K`` and ``--resume``): every K team steps the
+model, its replay buffer and the evaluations so far are saved in ``<run folder>/resume/``
+(:class:`~sb3_graphmarl.common.checkpoints.CheckpointFolder`; removed once the run has trained all its
+steps). With ``--resume``, the newest run of the algorithm and env under ``-f``, if it has such a
+checkpoint, is taken on in its own folder: the model and buffer are loaded, the step counter, exploration
+schedule and evaluation record go on from the checkpoint, the monitor file is appended to, and the
+run's config files are kept. The worlds restart from a reset and the random streams are seeded anew
+from the run's seed and the step resumed at, so a resumed run is reproducible but is not the
+uninterrupted run; ``progress.json`` and the summary list where it resumed.
+
 Policy options that depend on the env rather than on the hyperparameter file are filled in from the
 training env (:func:`complete_policy_kwargs`): an HGAT policy on a combat map gets the ``flat_layout``
 that splits the map's flat SMAC observation into entities.
@@ -28,6 +38,7 @@ that splits the map's flat SMAC observation into entities.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -41,6 +52,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from sb3_graphmarl.common.callbacks import MultiAgentEvalCallback
+from sb3_graphmarl.common.checkpoints import MODEL_FILE, Checkpoint
 from sb3_graphmarl.common.extractors import HGATExtractor
 from sb3_graphmarl.common.hgat_policy import HGATActorCriticMixin
 from sb3_graphmarl.common.vec_env import (
@@ -56,9 +68,18 @@ from sb3_graphmarl.zoo.registration import (
     hyperparams_file,
     merge_policy_kwargs,
 )
+from sb3_graphmarl.zoo.train import latest_run_folder, run_checkpoints
 
 if TYPE_CHECKING:
     import optuna
+
+
+def resumed_seed(seed: int | None, step: int) -> int | None:
+    """The seed of a sitting that resumes a run of ``seed`` at ``step``: new random streams (not the first
+    sitting's again), and the same ones each time that checkpoint is resumed."""
+    if seed is None:
+        return None
+    return int(np.random.SeedSequence([seed, step]).generate_state(1)[0] % 2**31)
 
 
 def make_zoo_vec_env(
@@ -148,6 +169,28 @@ class FinalEvalCallback(MultiAgentEvalCallback):
             self.last_evaluation_step = self.model.num_timesteps
         return super()._on_step()
 
+    def state_dict(self) -> dict[str, Any]:
+        """The evaluation record so far, JSON-serialisable (kept with a checkpoint)."""
+        return {
+            "timesteps": np.asarray(self.evaluations_timesteps).tolist(),
+            "results": [np.asarray(r).tolist() for r in self.evaluations_results],
+            "ep_lengths": [np.asarray(r).tolist() for r in self.evaluations_length],
+            "successes": [np.asarray(r).tolist() for r in self.evaluations_successes],
+            "best_mean_reward": float(self.best_mean_reward),
+            "last_mean_reward": float(self.last_mean_reward),
+            "last_evaluation_step": self.last_evaluation_step,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Go on from a record of :meth:`state_dict` (a resumed run)."""
+        self.evaluations_timesteps = list(state["timesteps"])
+        self.evaluations_results = list(state["results"])
+        self.evaluations_length = list(state["ep_lengths"])
+        self.evaluations_successes = list(state["successes"])
+        self.best_mean_reward = state["best_mean_reward"]
+        self.last_mean_reward = state["last_mean_reward"]
+        self.last_evaluation_step = state["last_evaluation_step"]
+
     def _on_training_end(self) -> None:
         if self.last_evaluation_step == self.model.num_timesteps:
             return
@@ -187,6 +230,18 @@ class TeamEvalCallback(FinalEvalCallback):
         self.agents_per_team = agents_per_team
         self._episode_slots: list[int] = []
         self._slot_records: tuple[list[int], list[list[float]], list[list[int]]] = ([], [], [])
+
+    def state_dict(self) -> dict[str, Any]:
+        """The team record and the slot records it is made from."""
+        slot_timesteps, slot_results, slot_lengths = self._slot_records
+        slots = {"timesteps": list(slot_timesteps), "results": slot_results, "ep_lengths": slot_lengths}
+        slots = {key: np.asarray(value).tolist() for key, value in slots.items()}
+        return {**super().state_dict(), "slot_records": slots}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        slots = state["slot_records"]
+        self._slot_records = (list(slots["timesteps"]), list(slots["results"]), list(slots["ep_lengths"]))
 
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         if not locals_["done"]:
@@ -228,6 +283,28 @@ class TeamEvalCallback(FinalEvalCallback):
         )
 
 
+class ResumeCheckpointCallback(BaseCallback):
+    """Save a checkpoint for ``--resume`` every ``save_freq`` calls (after the evaluation of that step).
+
+    :param save_freq: calls (vector steps) between checkpoints
+    :param checkpoints: where to save
+    :param progress: what to keep with each checkpoint (called with the model at saving time)
+    """
+
+    def __init__(
+        self, save_freq: int, checkpoints: CheckpointFolder, progress: Callable[[BaseAlgorithm], dict[str, Any]]
+    ) -> None:
+        super().__init__()
+        self.save_freq = save_freq
+        self.checkpoints = checkpoints
+        self.progress = progress
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.checkpoints.save(self.model, self.progress(self.model))
+        return True
+
+
 class GraphMARLExperimentManager(ExperimentManager):
     """ExperimentManager for the zoo's algorithms on multi-agent envs (joint or shared layout).
 
@@ -235,23 +312,94 @@ class GraphMARLExperimentManager(ExperimentManager):
     envs come from :func:`make_joint_vec_env`, or :func:`make_shared_vec_env` for the shared-layout
     algorithms (see the module docstring); policy options only the env can give are filled in from it
     (:func:`complete_policy_kwargs`); evaluation reports win/success rates of team episodes and runs once
-    more at the end of training; after saving, a summary (win rate, time, paths) is printed.
+    more at the end of training; after saving, a summary (win rate, time, paths) is printed; runs can be
+    checkpointed and resumed (see the module docstring).
 
-    Takes the arguments of :class:`rl_zoo3.exp_manager.ExperimentManager`.
+    Takes the arguments of :class:`rl_zoo3.exp_manager.ExperimentManager`, and:
+
+    :param checkpoint_every: team steps between checkpoints in ``<run folder>/resume/`` (0: none)
+    :param resume: take the newest run of this algorithm and env on from its checkpoint, if it has one
+        (else a new run starts)
+    :param run_identity: the training command without its sitting flags; a checkpoint is resumed only by
+        the command that made it
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, checkpoint_every: int = 0, resume: bool = False, run_identity: str = "", **kwargs: Any
+    ) -> None:
         algo = kwargs["algo"] if "algo" in kwargs else args[1]
         if not kwargs.get("config") and algo in ZOO_ALGOS:
             kwargs["config"] = str(hyperparams_file(algo))
         super().__init__(*args, **kwargs)
+        self._sitting_created = time.perf_counter()
         self.eval_callback: FinalEvalCallback | None = None
         self.training_seconds = 0.0
+        self.checkpoint_every = checkpoint_every
+        self.run_identity = run_identity
+        #: The checkpoint this sitting resumes from (None: a new run)
+        self.resumed_from: Checkpoint | None = None
+        #: Team steps at which this run was resumed, over all its sittings
+        self.resumed_at: list[int] = []
+        self._earlier_wall_seconds = 0.0
+        if resume and not self.optimize_hyperparameters:
+            self._take_over_newest_run()
         self.shared_layout = algo in SHARED_LAYOUT_ALGOS
         #: ``make_shared_vec_env`` options of the entry (``layout_kwargs``), for the shared-layout algorithms
         self.layout_kwargs: dict[str, Any] = {}
         #: SB3 steps per team step: the team size on the shared layout (known once the env exists), else 1
         self.agents_per_team = 1
+
+    def _take_over_newest_run(self) -> None:
+        """Make this sitting the newest run's next one if that run has a checkpoint (from the same command)."""
+        folder = latest_run_folder(self.log_folder, self.algo, str(self.env_name))
+        checkpoint = run_checkpoints(folder).latest() if folder else None
+        if checkpoint is None:
+            print(f"--resume: no checkpointed run of {self.algo} on {self.env_name} in {self.log_path}; a new run starts")
+            return
+        made_by = checkpoint.progress.get("run_identity")
+        if made_by != self.run_identity:
+            raise ValueError(
+                f"--resume: the checkpoint in {checkpoint.folder} was made by another command, so it cannot be "
+                f"taken on by this one:\n  checkpoint: {made_by}\n  now:        {self.run_identity}\n"
+                f"run that command again, or move the run folder {folder} away to start anew"
+            )
+        self.save_path, self.params_path = folder, os.path.join(folder, str(self.env_name))
+        self.resumed_from = checkpoint
+        self.resumed_at = [*checkpoint.progress["resumed_at"], checkpoint.progress["timesteps"]]
+        self._earlier_wall_seconds = checkpoint.progress["wall_seconds"]
+        self.seed = resumed_seed(self.seed, checkpoint.progress["timesteps"])
+        print(f"--resume: {folder} goes on from team step {checkpoint.progress['timesteps']} ({checkpoint.folder})")
+
+    def setup_experiment(self) -> tuple[BaseAlgorithm, dict[str, Any]] | None:
+        """RL Zoo's setup; a resumed run loads the checkpoint's model and replay buffer instead of a new model."""
+        if self.resumed_from is not None:
+            # RL Zoo's continue-training path, which also loads the replay buffer beside the model.
+            self.trained_agent = str(self.resumed_from.folder / MODEL_FILE)
+            self.continue_training = True
+        result = super().setup_experiment()
+        if result is not None and self.resumed_from is not None:
+            model = result[0]
+            model.set_random_seed(self.seed)
+            if self.eval_callback is not None:
+                self.eval_callback.load_state_dict(self.resumed_from.progress["evaluation"])
+        return result
+
+    def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
+        """RL Zoo's config files, written by a run's first sitting only (they describe the run)."""
+        if self.resumed_from is None:
+            super()._save_config(saved_hyperparams)
+
+    def _checkpoint_progress(self, model: BaseAlgorithm) -> dict[str, Any]:
+        """What a checkpoint keeps besides the model and buffer (``progress.json``)."""
+        return {
+            "run_identity": self.run_identity,
+            "timesteps": model.num_timesteps // self.agents_per_team,
+            "training_seconds": self.training_seconds + time.perf_counter() - self._sitting_start,
+            # This sitting's wall time so far (set-up included) and the earlier sittings' up to their checkpoint
+            "wall_seconds": self._earlier_wall_seconds + time.perf_counter() - self._sitting_created,
+            "resumed_at": self.resumed_at,
+            "evaluation": self.eval_callback.state_dict() if self.eval_callback is not None else None,
+        }
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """RL Zoo's reading (file entry, trial parameters, ``-params`` overrides), then a check of every key."""
@@ -319,7 +467,8 @@ class GraphMARLExperimentManager(ExperimentManager):
         if self.shared_layout and not eval_env:
             self.agents_per_team = env.n_agents
         info_keywords = tuple(self.monitor_kwargs.get("info_keywords", EPISODE_INFO_KEYS))
-        env = EpisodeStatsVecMonitor(env, filename=log_dir, info_keywords=info_keywords)
+        append = self.resumed_from is not None  # a resumed run's episodes go on in its monitor file
+        env = EpisodeStatsVecMonitor(env, filename=log_dir, info_keywords=info_keywords, append=append)
         if self.vec_env_wrapper is not None:
             env = self.vec_env_wrapper(env)
         env = self._maybe_normalize(env, eval_env)
@@ -333,7 +482,18 @@ class GraphMARLExperimentManager(ExperimentManager):
         eval_freq, self.eval_freq = self.eval_freq, -1
         super().create_callbacks()
         self.eval_freq = eval_freq
-        if self.eval_freq <= 0 or self.optimize_hyperparameters:
+        if self.optimize_hyperparameters:
+            return
+        self._create_eval_callback()
+        if self.checkpoint_every > 0:
+            # After the evaluation, so that a checkpoint on an evaluation step keeps that evaluation.
+            checkpoints = run_checkpoints(self.save_path)
+            save_freq = max(self.checkpoint_every // self.n_envs, 1)
+            self.callbacks.append(ResumeCheckpointCallback(save_freq, checkpoints, self._checkpoint_progress))
+
+    def _create_eval_callback(self) -> None:
+        """The :class:`FinalEvalCallback` (:class:`TeamEvalCallback` on the shared layout), if ``eval_freq > 0``."""
+        if self.eval_freq <= 0:
             return
         # One call steps n_envs teams (joint layout: n_envs slots; shared layout: n_envs * N slots).
         self.eval_freq = max(self.eval_freq // self.n_envs, 1)
@@ -355,14 +515,39 @@ class GraphMARLExperimentManager(ExperimentManager):
 
     # ------------------------------------------------------------------------------ training
     def learn(self, model: BaseAlgorithm) -> None:
-        """Train as RL Zoo does, for ``n_timesteps`` team steps (``n_timesteps * agents_per_team`` SB3 steps), timed."""
-        start = time.perf_counter()
-        n_timesteps, self.n_timesteps = self.n_timesteps, self.n_timesteps * self.agents_per_team
+        """Train as RL Zoo does, for ``n_timesteps`` team steps (``n_timesteps * agents_per_team`` SB3 steps), timed.
+
+        A resumed run trains the steps left after its checkpoint, counting on from there (callbacks too,
+        so that evaluations and checkpoints keep their steps).
+        """
+        self._sitting_start = time.perf_counter()
+        if self.resumed_from is not None:
+            self.training_seconds = self.resumed_from.progress["training_seconds"]
+            self._learn_on(model)
+        else:
+            n_timesteps, self.n_timesteps = self.n_timesteps, self.n_timesteps * self.agents_per_team
+            try:
+                super().learn(model)
+            finally:
+                self.n_timesteps = n_timesteps
+        self.training_seconds += time.perf_counter() - self._sitting_start
+
+    def _learn_on(self, model: BaseAlgorithm) -> None:
+        """RL Zoo's ``learn``, from the loaded model's step count rather than from zero."""
+        for callback in self.callbacks:
+            callback.n_calls = model.num_timesteps // model.n_envs
+        kwargs: dict[str, Any] = {"callback": self.callbacks} if self.callbacks else {}
+        if self.log_interval != -1:
+            kwargs["log_interval"] = self.log_interval if self.log_interval > -1 else None
         try:
-            super().learn(model)
+            model.learn(self.n_timesteps * self.agents_per_team - model.num_timesteps, reset_num_timesteps=False, **kwargs)
+        except KeyboardInterrupt:
+            pass  # as RL Zoo: the model trained so far is saved
         finally:
-            self.n_timesteps = n_timesteps
-        self.training_seconds = time.perf_counter() - start
+            if self.callbacks:
+                self.callbacks[0].on_training_end()
+            assert model.env is not None
+            model.env.close()
 
     def hyperparameters_optimization(self) -> None:
         """RL Zoo's Optuna loop, with tuned policy options merged into the file's ``policy_kwargs``."""
@@ -391,8 +576,11 @@ class GraphMARLExperimentManager(ExperimentManager):
             self.n_timesteps, self.n_evaluations, self.n_eval_episodes = saved
 
     def save_trained_model(self, model: BaseAlgorithm) -> None:
-        """Save as RL Zoo does, draw this run's learning curve and print the summary."""
+        """Save as RL Zoo does, draw this run's learning curve and print the summary. Once the run has
+        trained all its steps (not after a Ctrl-C), its checkpoints are removed."""
         super().save_trained_model(model)
+        if model.num_timesteps >= self.n_timesteps * self.agents_per_team:
+            run_checkpoints(self.save_path).remove()
         curve = self._plot_run()
         print(self.summary(model, curve))
 
@@ -417,6 +605,8 @@ class GraphMARLExperimentManager(ExperimentManager):
         if self.shared_layout:
             steps = f"{model.num_timesteps // self.agents_per_team} team steps ({model.num_timesteps} agent-steps)"
         lines = [f"==== {self.algo} on {self.env_name.gym_id}: {steps} in {self.training_seconds:.1f} s"]
+        if self.resumed_at:
+            lines.append(f"resumed at team steps {self.resumed_at} (training seconds summed over the sittings)")
         callback = self.eval_callback
         if callback is not None and callback.evaluations_results:
             rewards = np.asarray(callback.evaluations_results[-1])

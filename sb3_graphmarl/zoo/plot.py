@@ -309,9 +309,9 @@ def aggregate_metrics(
 
 
 def write_csv(rows: Sequence[dict], path: str) -> None:
-    """Write dict rows (same keys) as a CSV file."""
+    """Write dict rows as a CSV file (the columns of all rows; a row without one leaves it empty)."""
     with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(handle, fieldnames=list(dict.fromkeys(key for row in rows for key in row)))
         writer.writeheader()
         writer.writerows(rows)
 

@@ -6,6 +6,13 @@ Both hand the command line to ``rl_zoo3.train.train()`` (every RL Zoo flag works
 Defaults that differ from RL Zoo's, for win rates worth reading (pymarl's test protocol):
 ``--eval-freq 10000``, ``--eval-episodes 32`` spread over ``--n-eval-envs 8`` worlds.
 
+``train`` adds two flags of its own, for runs longer than one sitting: ``--checkpoint-every K`` saves the
+run's model, replay buffer and evaluations every K team steps in ``<run folder>/resume/`` (removed when the
+run finishes), and ``--resume`` makes the same command take the newest run of ``--algo``/``--env`` under
+``-f`` on from its checkpoint, in the same run folder, instead of starting a new one (see
+:class:`~sb3_graphmarl.zoo.exp_manager.GraphMARLExperimentManager`). Neither changes what is trained,
+so the run is identified by its command without them (:func:`run_identity`).
+
 ``tune`` is ``train --optimize`` with ``--no-optim-plots`` and an extra ``--n-workers K``: K processes
 run the study at once against the shared ``--storage`` (an RDB URL such as
 ``postgresql://user@host/db`` or ``sqlite:///study.db``, or a journal file ending in ``.log``). To go
@@ -16,11 +23,26 @@ on each machine; ``--n-trials`` counts per worker, ``--max-total-trials`` caps t
 
 from __future__ import annotations
 
+import functools
+import glob
+import os
+import shlex
 import subprocess
 import sys
 from collections.abc import Sequence
+from typing import Any
+
+from sb3_graphmarl.common.checkpoints import CheckpointFolder
 
 ZOO_TRAIN_DEFAULTS: dict[str, str] = {"--eval-freq": "10000", "--eval-episodes": "32", "--n-eval-envs": "8"}
+#: ``train``'s own flags (not RL Zoo's), with whether each takes a value. They decide how a run is split
+#: into sittings, not what it trains.
+SITTING_FLAGS: dict[str, bool] = {"--checkpoint-every": True, "--resume": False}
+SITTING_HELP = """
+sitting options of sb3_graphmarl.zoo train (besides RL Zoo's, listed below):
+  --checkpoint-every K  save model, replay buffer and evaluations every K team steps in <run>/resume/
+  --resume              go on with the newest run of --algo/--env under -f from its checkpoint
+"""
 
 
 def with_defaults(argv: Sequence[str], defaults: dict[str, str]) -> list[str]:
@@ -30,8 +52,53 @@ def with_defaults(argv: Sequence[str], defaults: dict[str, str]) -> list[str]:
     return [*argv, *extra]
 
 
-def run_rl_zoo_train(argv: Sequence[str], prog: str) -> None:
-    """Run ``rl_zoo3.train.train()`` on ``argv`` with the zoo's algorithms and experiment manager."""
+#: Folder of a run's checkpoints for ``--resume``, inside its run folder.
+RESUME_FOLDER = "resume"
+
+
+def latest_run_folder(log_folder: str, algo: str, env: str) -> str | None:
+    """The newest RL Zoo run folder of ``algo`` on ``env`` under ``log_folder``."""
+    folders = glob.glob(os.path.join(log_folder, algo, env.replace("/", "-") + "_[0-9]*"))
+    return max(folders, key=lambda path: int(path.rpartition("_")[2])) if folders else None
+
+
+def run_checkpoints(run_folder: str) -> CheckpointFolder:
+    """The checkpoints (``--checkpoint-every``) of the RL Zoo run in ``run_folder``."""
+    return CheckpointFolder(os.path.join(run_folder, RESUME_FOLDER))
+
+
+def take_option(argv: Sequence[str], flag: str, takes_value: bool = True) -> tuple[str | None, list[str]]:
+    """Take ``flag`` (``flag value``, ``flag=value``, or the bare switch) out of ``argv``.
+
+    :return: its value (``""`` for a switch that is there), None when absent, and the other arguments
+    """
+    rest, value, args = [], None, list(argv)
+    while args:
+        arg = args.pop(0)
+        if arg == flag:
+            if takes_value and not args:
+                raise ValueError(f"{flag} needs a value")
+            value = args.pop(0) if takes_value else ""
+        elif takes_value and arg.startswith(flag + "="):
+            value = arg.split("=", 1)[1]
+        else:
+            rest.append(arg)
+    return value, rest
+
+
+def run_identity(argv: Sequence[str]) -> str:
+    """``train``'s ``argv`` without the :data:`SITTING_FLAGS`, as one string: the same run, whichever sitting
+    trains it."""
+    for flag, takes_value in SITTING_FLAGS.items():
+        _, argv = take_option(argv, flag, takes_value)
+    return shlex.join(argv)
+
+
+def run_rl_zoo_train(argv: Sequence[str], prog: str, **manager_kwargs: Any) -> None:
+    """Run ``rl_zoo3.train.train()`` on ``argv`` with the zoo's algorithms and experiment manager.
+
+    :param manager_kwargs: extra arguments of :class:`GraphMARLExperimentManager`
+    """
     import rl_zoo3.train
 
     from sb3_graphmarl.zoo.exp_manager import GraphMARLExperimentManager
@@ -40,7 +107,8 @@ def run_rl_zoo_train(argv: Sequence[str], prog: str) -> None:
     register_algorithms()
     saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = [prog, *argv]
-    rl_zoo3.train.ExperimentManager = GraphMARLExperimentManager  # type: ignore[misc]
+    manager = functools.partial(GraphMARLExperimentManager, **manager_kwargs) if manager_kwargs else GraphMARLExperimentManager
+    rl_zoo3.train.ExperimentManager = manager  # type: ignore[misc]
     try:
         rl_zoo3.train.train()
     finally:
@@ -48,23 +116,33 @@ def run_rl_zoo_train(argv: Sequence[str], prog: str) -> None:
 
 
 def train_command(argv: Sequence[str]) -> None:
-    """``python -m sb3_graphmarl.zoo train --algo g2acg --env graphmarl/Combat-3s5z-v0 ...`` (RL Zoo's flags)."""
-    run_rl_zoo_train(with_defaults(argv, ZOO_TRAIN_DEFAULTS), "python -m sb3_graphmarl.zoo train")
+    """``python -m sb3_graphmarl.zoo train --algo g2acg --env graphmarl/Combat-3s5z-v0 ...`` (RL Zoo's flags,
+    and the :data:`SITTING_FLAGS`)."""
+    if "-h" in argv or "--help" in argv:
+        print(SITTING_HELP)
+    identity = run_identity(argv)
+    argv = with_defaults(argv, ZOO_TRAIN_DEFAULTS)
+    checkpoint_every, argv = take_option(argv, "--checkpoint-every")
+    resume, argv = take_option(argv, "--resume", takes_value=False)
+    if checkpoint_every is not None and (not checkpoint_every.isdigit() or int(checkpoint_every) < 1):
+        raise ValueError(f"--checkpoint-every needs a positive number of team steps, got {checkpoint_every!r}")
+    run_rl_zoo_train(
+        argv,
+        "python -m sb3_graphmarl.zoo train",
+        checkpoint_every=int(checkpoint_every or 0),
+        resume=resume is not None,
+        run_identity=identity,
+    )
 
 
 def split_workers(argv: Sequence[str]) -> tuple[int, list[str]]:
     """Take ``--n-workers K`` (default 1) out of ``argv``."""
-    rest, n_workers, args = [], 1, list(argv)
-    while args:
-        arg = args.pop(0)
-        if arg == "--n-workers" or arg.startswith("--n-workers="):
-            value = arg.split("=", 1)[1] if "=" in arg else (args.pop(0) if args else "")
-            if not value.isdigit() or int(value) < 1:
-                raise ValueError(f"--n-workers needs a positive integer, got {value!r}")
-            n_workers = int(value)
-        else:
-            rest.append(arg)
-    return n_workers, rest
+    value, rest = take_option(argv, "--n-workers")
+    if value is None:
+        return 1, rest
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"--n-workers needs a positive integer, got {value!r}")
+    return int(value), rest
 
 
 def worker_argv(argv: Sequence[str], worker: int) -> list[str]:
