@@ -148,7 +148,7 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
     """``--resume`` with ``--checkpoint-every``: the run cut off after its checkpoint is trained on with
     ``train --resume``, its row sums the sittings and says where it resumed, and its command is the one of
     an uninterrupted run."""
-    suite = Suite(("qmix",), (ENV,), (0,), 600)
+    suite = Suite(("qmix",), (ENV,), (0,), 600, checkpoint_every=200)
     train_args = ["--eval-freq", "200", "--eval-episodes", "2", "--n-eval-envs", "2", "-params", "batch_size:2"]
     launched = []
 
@@ -165,10 +165,10 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
 
     monkeypatch.setattr(benchmark, "run_training", run_in_this_process)
     logs = str(tmp_path / "logs")
-    (cut_row,) = run_suite(suite, logs, extra_args=train_args, checkpoint_every=200)
+    (cut_row,) = run_suite(suite, logs, extra_args=train_args)  # the suite's checkpoint interval
     assert cut_row["status"] == "failed (1)"
-    (row,) = run_suite(suite, logs, extra_args=train_args, checkpoint_every=200, resume=True)
-    assert launched[-1][-1] == "--resume" and "--resume" not in launched[0]
+    (row,) = run_suite(suite, logs, extra_args=train_args, resume=True)
+    assert launched[0][-2:] == ["--checkpoint-every", "200"] and launched[1][-3:] == ["--checkpoint-every", "200", "--resume"]
     assert row["status"] == "ok" and row["timesteps"] == 600 and row["resumed_at"] == "400"
     assert row["command"] == cut_row["command"] and "--checkpoint-every" not in row["command"]
     assert row["run_folder"] == cut_row["run_folder"]

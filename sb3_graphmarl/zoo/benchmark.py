@@ -68,15 +68,18 @@ class Suite:
     :param envs: gymnasium ids
     :param seeds: one run per seed
     :param n_timesteps: env steps per run
+    :param checkpoint_every: env steps between the checkpoints of a run (0: none), for runs longer than a
+        sitting
     """
 
     algos: tuple[str, ...]
     envs: tuple[str, ...]
     seeds: tuple[int, ...]
     n_timesteps: int
+    checkpoint_every: int = 0
 
     def quick(self) -> Suite:
-        """The same grid at one seed and 2000 steps (a check that every cell runs)."""
+        """The same grid at one seed and 2000 steps, without checkpoints (a check that every cell runs)."""
         return Suite(self.algos, self.envs, self.seeds[:1], min(self.n_timesteps, 2000))
 
 
@@ -89,8 +92,8 @@ def _combat(*maps: str) -> tuple[str, ...]:
 SUITES: dict[str, Suite] = {
     "smoke": Suite(("qmix", "g2acg"), _combat("3m"), (0,), 2_000),
     "small": Suite(VD_ALGOS, _combat("3m", "8m"), (0, 1, 2), 100_000),
-    "vd_curves": Suite(VD_ALGOS, _combat("3s5z", "8m_vs_9m"), (0, 1, 2), 1_000_000),
-    "g2acg_paper": Suite(VD_ALGOS, _combat(*PAPER_MAPS), (0, 1, 2, 3, 4), 2_050_000),
+    "vd_curves": Suite(VD_ALGOS, _combat("3s5z", "8m_vs_9m"), (0, 1, 2), 1_000_000, checkpoint_every=100_000),
+    "g2acg_paper": Suite(VD_ALGOS, _combat(*PAPER_MAPS), (0, 1, 2, 3, 4), 2_050_000, checkpoint_every=100_000),
 }
 
 
@@ -283,17 +286,19 @@ def run_suite(
     extra_args: Sequence[str] = (),
     resume: bool = False,
     record_folder: str | None = None,
-    checkpoint_every: int = 0,
+    checkpoint_every: int | None = None,
 ) -> list[dict[str, object]]:
     """Run every cell of ``suite`` (``jobs`` processes at once); return the table rows in grid order.
 
     :param resume: take the runs that already finished with the same command from their folders, and go
         on with those cut off after a checkpoint
     :param record_folder: where :func:`record_run` copies each finished run as soon as its row is known
-    :param checkpoint_every: env steps between checkpoints of each run (0: none)
+    :param checkpoint_every: env steps between checkpoints of each run (0: none; None: the suite's)
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
+    if checkpoint_every is None:
+        checkpoint_every = suite.checkpoint_every
     if checkpoint_every < 0:
         raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
     if checkpoint_every:
@@ -337,7 +342,11 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
         help="keep the runs that already finished with the same command, go on with those cut off after a checkpoint",
     )
     parser.add_argument(
-        "--checkpoint-every", type=int, default=0, metavar="K", help="env steps between checkpoints of each run (0: none)"
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="K",
+        help="env steps between checkpoints of each run (0: none; default: the suite's, 100k for the long ones)",
     )
     parser.add_argument(
         "--record", default=None, metavar="DIR", help="copy each finished run's row, evaluations and config to DIR"
@@ -350,6 +359,7 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
         tuple(args.envs or base.envs),
         tuple(args.seeds if args.seeds is not None else base.seeds),
         args.n_timesteps or base.n_timesteps,
+        base.checkpoint_every,
     )
     if args.quick:
         suite = suite.quick()
