@@ -143,6 +143,37 @@ def test_resume_refuses_a_checkpoint_of_another_command_and_starts_anew_without_
     assert (other / "qmix" / "graphmarl-Combat-3m-v0_1" / "graphmarl-Combat-3m-v0.zip").is_file()
 
 
+def test_a_shared_layout_run_resumes_in_team_steps(tmp_path, monkeypatch):
+    """HGAT-PPO (one slot per agent): checkpoints, counters and the team evaluation record are in team steps."""
+    from stable_baselines3 import PPO
+
+    logs = tmp_path / "logs"
+    command = [
+        "--algo", "ppo_hgat", "--env", "graphmarl/CooperativeNavigation-v0", "--seed", "0", "-n", "600",
+        "--eval-freq", "200", "--eval-episodes", "3", "--n-eval-envs", "2", "-f", str(logs),
+        "-params", "n_envs:2", "n_steps:25", "batch_size:50", "n_epochs:2", "--checkpoint-every", "200",
+    ]
+    train = PPO.train
+
+    def train_until_the_cut(self):
+        if self.num_timesteps > 3 * 450:  # agent-steps of 3 agents
+            raise PowerCut(f"at agent-step {self.num_timesteps}")
+        return train(self)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(PPO, "train", train_until_the_cut)
+        with pytest.raises(PowerCut):
+            train_command(command)
+    run = logs / "ppo_hgat" / "graphmarl-CooperativeNavigation-v0_1"
+    progress = json.loads((run / "resume" / "progress.json").read_text())
+    assert progress["timesteps"] == 400 and progress["evaluation"]["timesteps"] == [200, 400]
+    train_command([*command, "--resume"])
+    evaluations = np.load(run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [200, 400, 600]
+    assert evaluations["results"].shape == (3, 3)  # 3 team episodes per evaluation
+    assert not (run / "resume").exists()
+
+
 # ---------------------------------------------------------------------------------------- benchmark
 def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monkeypatch):
     """``--resume`` with ``--checkpoint-every``: the run cut off after its checkpoint is trained on with
