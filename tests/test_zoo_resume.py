@@ -15,7 +15,7 @@ from sb3_graphmarl.common.checkpoints import CheckpointFolder
 from sb3_graphmarl.common.vec_env import make_joint_vec_env
 from sb3_graphmarl.vd.algorithm import ValueDecomposition
 from sb3_graphmarl.zoo import benchmark
-from sb3_graphmarl.zoo.benchmark import Suite, run_suite
+from sb3_graphmarl.zoo.benchmark import Suite, run_suite, suite_status
 from sb3_graphmarl.zoo.train import run_identity, take_option, train_command
 
 ENV = "graphmarl/Combat-3m-v0"
@@ -198,8 +198,12 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
     logs = str(tmp_path / "logs")
     (cut_row,) = run_suite(suite, logs, extra_args=train_args)  # the suite's checkpoint interval
     assert cut_row["status"] == "failed (1)"
+    assert [row["state"] for row in suite_status(suite, logs, train_args)] == ["cut off at 400"]
+    assert suite_status(suite, str(tmp_path / "elsewhere"), train_args)[0]["state"] == "not started"
     (row,) = run_suite(suite, logs, extra_args=train_args, resume=True)
     assert launched[0][-2:] == ["--checkpoint-every", "200"] and launched[1][-3:] == ["--checkpoint-every", "200", "--resume"]
     assert row["status"] == "ok" and row["timesteps"] == 600 and row["resumed_at"] == "400"
     assert row["command"] == cut_row["command"] and "--checkpoint-every" not in row["command"]
     assert row["run_folder"] == cut_row["run_folder"]
+    (status,) = suite_status(suite, logs, train_args)
+    assert status["state"] == "finished" and status["mean_return"] == row["mean_return"]

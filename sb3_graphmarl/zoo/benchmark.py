@@ -13,7 +13,7 @@ command are taken from there, and only the others (never started, failed, or cut
 ``--resume`` then takes a cut-off run on from its last checkpoint (``train --resume``) instead of
 training it again; its row sums the wall time of its sittings (up to the checkpoint each resumed from)
 and lists the steps it resumed at. Neither flag is part of a row's command: they decide how a run is
-split into sittings, not what it trains.
+split into sittings, not what it trains. ``--status`` shows where each run stands and trains nothing.
 
 ``--record DIR`` keeps a copy of each finished run's light files (its row, ``evaluations.npz`` and the
 RL Zoo config files: kilobytes, no models) in ``DIR``, laid out as in the log folder, so a long suite can be
@@ -279,6 +279,41 @@ def markdown_table(rows: Sequence[dict[str, object]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def suite_commands(
+    suite: Suite, log_folder: str, extra_args: Sequence[str] = (), checkpoint_every: int | None = None
+) -> list[tuple[str, str, int, list[str]]]:
+    """:func:`run_commands` with the checkpoint flag (``checkpoint_every`` env steps; None: the suite's)."""
+    if checkpoint_every is None:
+        checkpoint_every = suite.checkpoint_every
+    if checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
+    if checkpoint_every:
+        extra_args = [*extra_args, "--checkpoint-every", str(checkpoint_every)]
+    return run_commands(suite, log_folder, extra_args)
+
+
+def suite_status(
+    suite: Suite, log_folder: str, extra_args: Sequence[str] = (), checkpoint_every: int | None = None
+) -> list[dict[str, object]]:
+    """Where each run of the suite stands, as ``--resume`` would see it: ``finished`` (with its final
+    win rate and return), ``cut off at <k>`` (a checkpoint at env step k made by this command),
+    ``started`` (a run folder without either: running now, or stopped before its first checkpoint) or
+    ``not started``."""
+    rows = []
+    for algo, env, seed, command in suite_commands(suite, log_folder, extra_args, checkpoint_every):
+        row = {"algo": algo, "env": env, "seed": seed, "state": "not started", "win_rate": "", "mean_return": ""}
+        finished = finished_row(algo, env, seed, command, log_folder)
+        progress = None if finished else interrupted_run(algo, env, seed, command, log_folder)
+        if finished is not None:
+            row.update(state="finished", win_rate=finished["win_rate"], mean_return=finished["mean_return"])
+        elif progress is not None:
+            row["state"] = f"cut off at {progress['timesteps']}"
+        elif latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env):
+            row["state"] = "started"
+        rows.append(row)
+    return rows
+
+
 def run_suite(
     suite: Suite,
     log_folder: str,
@@ -297,13 +332,7 @@ def run_suite(
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
-    if checkpoint_every is None:
-        checkpoint_every = suite.checkpoint_every
-    if checkpoint_every < 0:
-        raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
-    if checkpoint_every:
-        extra_args = [*extra_args, "--checkpoint-every", str(checkpoint_every)]
-    commands = run_commands(suite, log_folder, extra_args)
+    commands = suite_commands(suite, log_folder, extra_args, checkpoint_every)
     # Left in this order, the trainings are stopped before the pool waits for them.
     with ThreadPoolExecutor(max_workers=jobs) as pool, trainings_end_with_this_process():
         pending = []
@@ -351,6 +380,9 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     parser.add_argument(
         "--record", default=None, metavar="DIR", help="copy each finished run's row, evaluations and config to DIR"
     )
+    parser.add_argument(
+        "--status", action="store_true", help="train nothing: show where each run stands (what --resume would do)"
+    )
     args = parser.parse_args(argv)
 
     base = SUITES[args.suite]
@@ -367,6 +399,10 @@ def benchmark_command(argv: Sequence[str] | None = None) -> list[dict[str, objec
     if "--num-threads" not in train_args:
         # parallel runs share the cores: oversubscribed torch threads slow small ops down many times
         train_args += ["--num-threads", str(max(1, (os.cpu_count() or 1) // max(args.jobs, 1)))]
+    if args.status:
+        rows = suite_status(suite, args.log_folder, train_args, args.checkpoint_every)
+        print(markdown_table(rows), end="")
+        return rows
     rows = run_suite(
         suite,
         args.log_folder,
