@@ -52,7 +52,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from sb3_graphmarl.common.callbacks import MultiAgentEvalCallback
-from sb3_graphmarl.common.checkpoints import MODEL_FILE, Checkpoint
+from sb3_graphmarl.common.checkpoints import MODEL_FILE, Checkpoint, CheckpointFolder
 from sb3_graphmarl.common.extractors import HGATExtractor
 from sb3_graphmarl.common.hgat_policy import HGATActorCriticMixin
 from sb3_graphmarl.common.vec_env import (
@@ -331,7 +331,7 @@ class GraphMARLExperimentManager(ExperimentManager):
         if not kwargs.get("config") and algo in ZOO_ALGOS:
             kwargs["config"] = str(hyperparams_file(algo))
         super().__init__(*args, **kwargs)
-        self._sitting_created = time.perf_counter()
+        self._sitting_created = self._sitting_start = time.perf_counter()
         self.eval_callback: FinalEvalCallback | None = None
         self.training_seconds = 0.0
         self.checkpoint_every = checkpoint_every
