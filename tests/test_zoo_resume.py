@@ -95,6 +95,8 @@ def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, m
     assert progress["run_identity"] == run_identity(command)
     assert progress["evaluation"]["timesteps"] == [200, 400]
     assert not (run / "graphmarl-Combat-3m-v0.zip").exists()
+    # The model the crash stopped is not evaluated once more (RL Zoo would, in a finally).
+    assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [200, 400]
     rows_before = len(monitor_rows(run))
     config_before = (run / "graphmarl-Combat-3m-v0" / "args.yml").read_text()
 
@@ -112,6 +114,24 @@ def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, m
     assert model.num_timesteps == 600
     assert len(monitor_rows(run)) > rows_before  # appended to, under the one header
     assert (run / "graphmarl-Combat-3m-v0" / "args.yml").read_text() == config_before  # the run's own config
+
+
+def test_ctrl_c_saves_and_evaluates_the_model_so_far_and_keeps_the_checkpoint(tmp_path, monkeypatch):
+    logs = tmp_path / "logs"
+    train = ValueDecomposition.train
+
+    def interrupted(self, *args, **kwargs):
+        if self.num_timesteps > 250:
+            raise KeyboardInterrupt
+        return train(self, *args, **kwargs)
+
+    monkeypatch.setattr(ValueDecomposition, "train", interrupted)
+    train_command([*RUN, "-f", str(logs), "--checkpoint-every", "200"])  # returns, as RL Zoo's train does
+    run = logs / "qmix" / "graphmarl-Combat-3m-v0_1"
+    model = QMIX.load(run / "graphmarl-Combat-3m-v0.zip")
+    assert 250 < model.num_timesteps < 600
+    assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [200, model.num_timesteps]
+    assert json.loads((run / "resume" / "progress.json").read_text())["timesteps"] == 200  # not finished
 
 
 def test_a_resumed_sitting_is_reproducible(tmp_path, monkeypatch):

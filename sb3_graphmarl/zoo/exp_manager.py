@@ -515,39 +515,32 @@ class GraphMARLExperimentManager(ExperimentManager):
 
     # ------------------------------------------------------------------------------ training
     def learn(self, model: BaseAlgorithm) -> None:
-        """Train as RL Zoo does, for ``n_timesteps`` team steps (``n_timesteps * agents_per_team`` SB3 steps), timed.
+        """Train for ``n_timesteps`` team steps (``n_timesteps * agents_per_team`` SB3 steps), timed.
 
-        A resumed run trains the steps left after its checkpoint, counting on from there (callbacks too,
-        so that evaluations and checkpoints keep their steps).
+        As RL Zoo's ``learn`` (its log interval and callbacks; Ctrl-C ends training, and the model trained so
+        far is evaluated and saved), except that a resumed run trains the steps left after its checkpoint,
+        counting on from there (callbacks too, so that evaluations and checkpoints keep their steps), and
+        that a run stopped by an error is not evaluated once more: RL Zoo ends its first callback in a
+        ``finally``, which made a final evaluation of the model the error stopped.
         """
         self._sitting_start = time.perf_counter()
         if self.resumed_from is not None:
             self.training_seconds = self.resumed_from.progress["training_seconds"]
-            self._learn_on(model)
-        else:
-            n_timesteps, self.n_timesteps = self.n_timesteps, self.n_timesteps * self.agents_per_team
-            try:
-                super().learn(model)
-            finally:
-                self.n_timesteps = n_timesteps
-        self.training_seconds += time.perf_counter() - self._sitting_start
-
-    def _learn_on(self, model: BaseAlgorithm) -> None:
-        """RL Zoo's ``learn``, from the loaded model's step count rather than from zero."""
         for callback in self.callbacks:
             callback.n_calls = model.num_timesteps // model.n_envs
         kwargs: dict[str, Any] = {"callback": self.callbacks} if self.callbacks else {}
         if self.log_interval != -1:
             kwargs["log_interval"] = self.log_interval if self.log_interval > -1 else None
+        steps_left = self.n_timesteps * self.agents_per_team - model.num_timesteps
         try:
-            model.learn(self.n_timesteps * self.agents_per_team - model.num_timesteps, reset_num_timesteps=False, **kwargs)
+            model.learn(steps_left, reset_num_timesteps=self.resumed_from is None, **kwargs)
         except KeyboardInterrupt:
-            pass  # as RL Zoo: the model trained so far is saved
+            for callback in self.callbacks:  # SB3 did not end them: progress bar, final evaluation
+                callback.on_training_end()
         finally:
-            if self.callbacks:
-                self.callbacks[0].on_training_end()
             assert model.env is not None
             model.env.close()
+        self.training_seconds += time.perf_counter() - self._sitting_start
 
     def hyperparameters_optimization(self) -> None:
         """RL Zoo's Optuna loop, with tuned policy options merged into the file's ``policy_kwargs``."""
