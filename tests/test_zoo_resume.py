@@ -148,6 +148,21 @@ def test_a_resumed_sitting_is_reproducible(tmp_path, monkeypatch):
     np.testing.assert_array_equal(*results)
 
 
+def test_a_run_can_be_cut_off_again_and_keeps_its_checkpoint_interval(tmp_path, monkeypatch, capsys):
+    logs = tmp_path / "logs"
+    command = [*RUN, "-f", str(logs)]
+    for cut, flags in ((250, ["--checkpoint-every", "200"]), (450, ["--resume"])):  # no interval given
+        with monkeypatch.context() as patch:
+            cut_power_after(patch, cut)
+            with pytest.raises(PowerCut):
+                train_command([*command, *flags])
+    progress = json.loads((logs / "qmix" / "graphmarl-Combat-3m-v0_1" / "resume" / "progress.json").read_text())
+    assert progress["timesteps"] == 400 and progress["resumed_at"] == [200] and progress["checkpoint_every"] == 200
+    capsys.readouterr()
+    train_command([*command, "--resume"])
+    assert "resumed at team steps [200, 400]" in capsys.readouterr().out
+
+
 def test_resume_refuses_a_checkpoint_of_another_command_and_starts_anew_without_one(tmp_path, monkeypatch, capsys):
     logs = tmp_path / "logs"
     command = [*RUN, "-f", str(logs), "--checkpoint-every", "200"]

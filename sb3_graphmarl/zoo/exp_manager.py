@@ -317,7 +317,8 @@ class GraphMARLExperimentManager(ExperimentManager):
 
     Takes the arguments of :class:`rl_zoo3.exp_manager.ExperimentManager`, and:
 
-    :param checkpoint_every: team steps between checkpoints in ``<run folder>/resume/`` (0: none)
+    :param checkpoint_every: team steps between checkpoints in ``<run folder>/resume/`` (0: none; a resumed
+        run keeps the interval it was checkpointed at)
     :param resume: take the newest run of this algorithm and env on from its checkpoint, if it has one
         (else a new run starts)
     :param run_identity: the training command without its sitting flags; a checkpoint is resumed only by
@@ -367,6 +368,8 @@ class GraphMARLExperimentManager(ExperimentManager):
         self.resumed_from = checkpoint
         self.resumed_at = [*checkpoint.progress["resumed_at"], checkpoint.progress["timesteps"]]
         self._earlier_wall_seconds = checkpoint.progress["wall_seconds"]
+        if not self.checkpoint_every:  # the run keeps its checkpoints: a resumed sitting can be cut off too
+            self.checkpoint_every = checkpoint.progress.get("checkpoint_every", 0)
         self.seed = resumed_seed(self.seed, checkpoint.progress["timesteps"])
         print(f"--resume: {folder} goes on from team step {checkpoint.progress['timesteps']} ({checkpoint.folder})")
 
@@ -393,6 +396,7 @@ class GraphMARLExperimentManager(ExperimentManager):
         """What a checkpoint keeps besides the model and buffer (``progress.json``)."""
         return {
             "run_identity": self.run_identity,
+            "checkpoint_every": self.checkpoint_every,
             "timesteps": model.num_timesteps // self.agents_per_team,
             "training_seconds": self.training_seconds + time.perf_counter() - self._sitting_start,
             # This sitting's wall time so far (set-up included) and the earlier sittings' up to their checkpoint
