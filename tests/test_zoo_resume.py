@@ -39,6 +39,14 @@ def cut_power_after(monkeypatch: pytest.MonkeyPatch, step: int) -> None:
     monkeypatch.setattr(ValueDecomposition, "train", train_until_the_cut)
 
 
+def train_until_cut(monkeypatch: pytest.MonkeyPatch, command: list[str], step: int) -> None:
+    """``train_command(command)``, cut off (:class:`PowerCut`) once ``step`` env steps are done."""
+    with monkeypatch.context() as patch:
+        cut_power_after(patch, step)
+        with pytest.raises(PowerCut):
+            train_command(command)
+
+
 def monitor_rows(run) -> list[dict]:
     with open(run / "monitor.csv") as handle:
         assert handle.readline().startswith("#")  # one header line
@@ -86,9 +94,7 @@ def test_sitting_flags_are_not_part_of_a_runs_identity():
 def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, monkeypatch, capsys):
     logs = tmp_path / "logs"
     command = [*RUN, "-f", str(logs), "--checkpoint-every", "200"]
-    cut_power_after(monkeypatch, 450)
-    with pytest.raises(PowerCut):
-        train_command(command)
+    train_until_cut(monkeypatch, command, 450)
     run = logs / "qmix" / "graphmarl-Combat-3m-v0_1"
     progress = json.loads((run / "resume" / "progress.json").read_text())
     assert progress["timesteps"] == 400 and progress["checkpoint"] == "step_400" and progress["resumed_at"] == []
@@ -100,7 +106,6 @@ def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, m
     rows_before = len(monitor_rows(run))
     config_before = (run / "graphmarl-Combat-3m-v0" / "args.yml").read_text()
 
-    monkeypatch.undo()
     capsys.readouterr()
     train_command([*command, "--resume"])
     out = capsys.readouterr().out
@@ -139,10 +144,7 @@ def test_a_resumed_sitting_is_reproducible(tmp_path, monkeypatch):
     for attempt in ("a", "b"):
         logs = tmp_path / attempt
         command = [*RUN, "-f", str(logs), "--checkpoint-every", "200"]
-        cut_power_after(monkeypatch, 250)
-        with pytest.raises(PowerCut):
-            train_command(command)
-        monkeypatch.undo()
+        train_until_cut(monkeypatch, command, 250)
         train_command([*command, "--resume"])
         results.append(np.load(logs / "qmix" / "graphmarl-Combat-3m-v0_1" / "evaluations.npz")["results"])
     np.testing.assert_array_equal(*results)
@@ -152,10 +154,7 @@ def test_a_run_can_be_cut_off_again_and_keeps_its_checkpoint_interval(tmp_path, 
     logs = tmp_path / "logs"
     command = [*RUN, "-f", str(logs)]
     for cut, flags in ((250, ["--checkpoint-every", "200"]), (450, ["--resume"])):  # no interval given
-        with monkeypatch.context() as patch:
-            cut_power_after(patch, cut)
-            with pytest.raises(PowerCut):
-                train_command([*command, *flags])
+        train_until_cut(monkeypatch, [*command, *flags], cut)
     progress = json.loads((logs / "qmix" / "graphmarl-Combat-3m-v0_1" / "resume" / "progress.json").read_text())
     assert progress["timesteps"] == 400 and progress["resumed_at"] == [200] and progress["checkpoint_every"] == 200
     capsys.readouterr()
@@ -166,10 +165,7 @@ def test_a_run_can_be_cut_off_again_and_keeps_its_checkpoint_interval(tmp_path, 
 def test_resume_refuses_a_checkpoint_of_another_command_and_starts_anew_without_one(tmp_path, monkeypatch, capsys):
     logs = tmp_path / "logs"
     command = [*RUN, "-f", str(logs), "--checkpoint-every", "200"]
-    cut_power_after(monkeypatch, 250)
-    with pytest.raises(PowerCut):
-        train_command(command)
-    monkeypatch.undo()
+    train_until_cut(monkeypatch, command, 250)
     with pytest.raises(ValueError, match="made by another command"):
         train_command([*command[:-2], "--checkpoint-every", "200", "--resume", "-params", "batch_size:4"])
     other = tmp_path / "other"

@@ -157,10 +157,15 @@ def trainings_end_with_this_process() -> Iterator[None]:
             signal.signal(signal.SIGTERM, previous)
 
 
+def seed_run_folder(log_folder: str, algo: str, env: str, seed: int) -> str | None:
+    """The newest run folder of ``(algo, env, seed)`` in a suite's log folder (seed ``s`` logs to ``seed_<s>``)."""
+    return latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+
+
 def interrupted_run(algo: str, env: str, seed: int, command: list[str], log_folder: str) -> dict[str, object] | None:
     """The checkpoint record (``progress.json``) of the latest run of ``(algo, env, seed)`` if that run was
     cut off after a checkpoint made by this same command, else None."""
-    folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+    folder = seed_run_folder(log_folder, algo, env, seed)
     checkpoint = run_checkpoints(folder).latest() if folder else None
     if checkpoint is None or checkpoint.progress.get("run_identity") != run_identity(command[1 + len(TRAIN) :]):
         return None
@@ -178,7 +183,7 @@ def _run_one(
     row: dict[str, object] = dict(
         algo=algo, env=env, seed=seed, status="ok" if succeeded else f"failed ({completed.returncode})"
     )
-    folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+    folder = seed_run_folder(log_folder, algo, env, seed)
     row.update(_final_evaluation(folder) if succeeded and folder else dict(NO_EVALUATION))
     resumed_at = [*progress["resumed_at"], progress["timesteps"]] if progress is not None else []
     row.update(
@@ -218,7 +223,7 @@ def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder:
     A finished run with another command (say another ``--num-threads``, which ``--jobs`` sets) is not
     taken, and a warning shows both commands, so that a resume which trains it again says why.
     """
-    folder = latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env)
+    folder = seed_run_folder(log_folder, algo, env, seed)
     path = os.path.join(folder, ROW_FILE) if folder else ""
     if not folder or not os.path.isfile(path):
         return None
@@ -308,7 +313,7 @@ def suite_status(
             row.update(state="finished", win_rate=finished["win_rate"], mean_return=finished["mean_return"])
         elif progress is not None:
             row["state"] = f"cut off at {progress['timesteps']}"
-        elif latest_run_folder(os.path.join(log_folder, f"seed_{seed}"), algo, env):
+        elif seed_run_folder(log_folder, algo, env, seed):
             row["state"] = "started"
         rows.append(row)
     return rows

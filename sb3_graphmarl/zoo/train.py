@@ -86,12 +86,18 @@ def take_option(argv: Sequence[str], flag: str, takes_value: bool = True) -> tup
     return value, rest
 
 
+def split_sitting_flags(argv: Sequence[str]) -> tuple[dict[str, str | None], list[str]]:
+    """The values of the :data:`SITTING_FLAGS` in ``argv`` (as :func:`take_option` gives them) and the rest."""
+    values, rest = {}, list(argv)
+    for flag, takes_value in SITTING_FLAGS.items():
+        values[flag], rest = take_option(rest, flag, takes_value)
+    return values, rest
+
+
 def run_identity(argv: Sequence[str]) -> str:
     """``train``'s ``argv`` without the :data:`SITTING_FLAGS`, as one string: the same run, whichever sitting
     trains it."""
-    for flag, takes_value in SITTING_FLAGS.items():
-        _, argv = take_option(argv, flag, takes_value)
-    return shlex.join(argv)
+    return shlex.join(split_sitting_flags(argv)[1])
 
 
 def run_rl_zoo_train(argv: Sequence[str], prog: str, **manager_kwargs: Any) -> None:
@@ -120,14 +126,13 @@ def train_command(argv: Sequence[str]) -> None:
     and the :data:`SITTING_FLAGS`)."""
     if "-h" in argv or "--help" in argv:
         print(SITTING_HELP)
-    identity = run_identity(argv)
-    argv = with_defaults(argv, ZOO_TRAIN_DEFAULTS)
-    checkpoint_every, argv = take_option(argv, "--checkpoint-every")
-    resume, argv = take_option(argv, "--resume", takes_value=False)
+    sitting, argv = split_sitting_flags(argv)
+    identity = shlex.join(argv)
+    checkpoint_every, resume = sitting["--checkpoint-every"], sitting["--resume"]
     if checkpoint_every is not None and (not checkpoint_every.isdigit() or int(checkpoint_every) < 1):
         raise ValueError(f"--checkpoint-every needs a positive number of team steps, got {checkpoint_every!r}")
     run_rl_zoo_train(
-        argv,
+        with_defaults(argv, ZOO_TRAIN_DEFAULTS),
         "python -m sb3_graphmarl.zoo train",
         checkpoint_every=int(checkpoint_every or 0),
         resume=resume is not None,
