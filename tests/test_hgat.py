@@ -469,3 +469,79 @@ def test_an_entity_of_a_group_left_out_is_refused():
         HGAT(ENTITY_DIM, groups=(0,))
     with pytest.raises(ValueError, match=r"group ids in \[0, 5\)"):
         HGAT(ENTITY_DIM, groups=(0, 7))
+
+
+def fixed_twin(model: HGAT, slot_groups: tuple[int, ...]) -> HGAT:
+    """The same network (same weights) built for a fixed slot layout."""
+    twin = HGAT(
+        model.entity_dim,
+        model.n_groups,
+        model.hidden_dim,
+        model.n_heads,
+        combine=model.combine,
+        groups=model.groups,
+        slot_groups=slot_groups,
+    )
+    twin.load_state_dict(model.state_dict())
+    return twin
+
+
+@pytest.mark.parametrize("combine", ["concat", "residual"])
+@pytest.mark.parametrize(
+    "slot_groups",
+    [(0, 1, 1, 2, 2, 2), (0, 2, 1, 3, 1, 2), (0, 1, 1, 1)],  # runs; interleaved; groups without slots
+)
+def test_fixed_slot_layout_gives_the_same_features_attention_and_gradients(combine, slot_groups):
+    th.manual_seed(0)
+    # In double precision, so that the comparison is not at the mercy of float32 rounding (which the
+    # residual LayerNorm amplifies for the agent that sees nothing).
+    model = HGAT(ENTITY_DIM, hidden_dim=16, n_heads=2, combine=combine).double()
+    twin = fixed_twin(model, slot_groups).double()
+    entities, mask, group = make_scene(list(slot_groups), batch=5)
+    entities = entities.double()
+    mask[1, 2] = False  # a dead teammate
+    mask[3, 1:] = False  # an agent that sees nothing
+    group[1, 2] = 4  # padding may carry any group id
+
+    features, attention = model(entities, mask, group, return_attention=True)
+    fixed_features, fixed_attention = twin(entities, mask, group, return_attention=True)
+    th.testing.assert_close(fixed_features, features)
+    th.testing.assert_close(fixed_attention.inter_agent, attention.inter_agent)
+    th.testing.assert_close(fixed_attention.inter_group, attention.inter_group)
+    th.testing.assert_close(twin(entities, mask, group), fixed_features)
+
+    features.square().sum().backward()
+    fixed_features.square().sum().backward()
+    for (name, parameter), twin_parameter in zip(model.named_parameters(), twin.parameters()):
+        assert parameter.grad is not None and twin_parameter.grad is not None, name
+        th.testing.assert_close(twin_parameter.grad, parameter.grad, msg=name)
+
+
+def test_fixed_slot_layout_refuses_input_that_breaks_it():
+    twin = HGAT(ENTITY_DIM, hidden_dim=16, n_heads=2, slot_groups=(0, 1, 1, 2))
+    entities, mask, group = make_scene([0, 1, 2, 2])
+    with pytest.raises(ValueError, match=r"disagrees on a real entity with the fixed layout slot_groups=\(0, 1, 1, 2\)"):
+        twin(entities, mask, group)
+    mask[:, 2] = False  # the disagreeing slot is padding: accepted
+    twin(entities, mask, group)
+    with pytest.raises(ValueError, match="hold 5 slots"):
+        twin(*make_scene([0, 1, 1, 2, 2]))
+    with pytest.raises(ValueError, match="must start with the self group"):
+        HGAT(ENTITY_DIM, slot_groups=(1, 0))
+    with pytest.raises(ValueError, match="only entity 0 may be in the self group"):
+        HGAT(ENTITY_DIM, slot_groups=(0, 1, 0))
+    with pytest.raises(ValueError, match=r"group ids in \[0, 5\)"):
+        HGAT(ENTITY_DIM, slot_groups=(0, 9))
+
+
+def test_extractor_uses_the_fixed_slot_layout_of_the_space():
+    import graphmarl_envs.mpe  # noqa: F401  (registers the batched MPE tasks)
+
+    from sb3_graphmarl.common.vec_env import make_shared_vec_env
+
+    env_kwargs = {"N": 3, "n_max": 3}
+    space = make_shared_vec_env("cooperative_navigation", n_envs=1, env_kwargs=env_kwargs).observation_space
+    assert HGATExtractor(space, hidden_dim=16, n_heads=2).hgat.slot_groups == (0, 1, 1, 2, 2, 2)
+    assert HGATExtractor(graph_space(6), hidden_dim=16, n_heads=2).hgat.slot_groups is None
+    layout = [("self", 1, 3), ("opponents", 2, 4), ("teammates", 1, 4)]
+    assert HGATExtractor(spaces.Box(-1, 1, (15,)), flat_layout=layout).hgat.slot_groups == (0, 3, 3, 1)

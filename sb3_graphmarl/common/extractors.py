@@ -25,12 +25,19 @@ from sb3_graphmarl.nn.hgat import (
 LayoutSpec = FlatEntityLayout | Sequence[tuple[str, int, int] | EntityBlock]
 
 
+def fixed_slot_groups(group_space: gym.Space) -> tuple[int, ...] | None:
+    """The group of every slot when the bounds of an ``entity_group`` space fix them (``Box`` with
+    ``low == high``), else None (any group may occur in any slot)."""
+    if isinstance(group_space, spaces.Box) and np.array_equal(group_space.low, group_space.high):
+        return tuple(int(g) for g in np.asarray(group_space.low).reshape(-1))
+    return None
+
+
 def fixed_group_ids(group_space: gym.Space) -> tuple[int, ...] | None:
     """The group ids an ``entity_group`` space allows when its bounds fix every slot's group
     (``Box`` with ``low == high``), else None (any group may occur)."""
-    if isinstance(group_space, spaces.Box) and np.array_equal(group_space.low, group_space.high):
-        return tuple(int(g) for g in np.unique(group_space.low))
-    return None
+    slot_groups = fixed_slot_groups(group_space)
+    return None if slot_groups is None else tuple(sorted(set(slot_groups)))
 
 
 class HGATExtractor(BaseFeaturesExtractor):
@@ -115,6 +122,11 @@ class HGATExtractor(BaseFeaturesExtractor):
             )
             if group_ids is not None and len(group_ids) < 2:
                 group_ids = None  # an ego-only observation: keep HGAT's usual (all-empty) groups
+        slot_groups = (
+            layout.entity_groups
+            if layout is not None
+            else fixed_slot_groups(observation_space[self.group_key])  # type: ignore[index]
+        )
         hgat = HGAT(
             entity_dim,
             n_groups=len(group_names),
@@ -123,6 +135,7 @@ class HGATExtractor(BaseFeaturesExtractor):
             combine=combine,
             activation_fn=activation_fn,
             groups=group_ids,
+            slot_groups=slot_groups,
         )
         super().__init__(observation_space, features_dim=hgat.output_dim)
         self.hgat = hgat

@@ -16,6 +16,9 @@ per-group key and value maps are applied to the query and to the attention-poole
 to every entity: ``q·(W_K h_e) = (W_Kᵀ q)·h_e`` and ``Σ_e α_e W_V h_e = W_V Σ_e α_e h_e``. This keeps
 step 2 at ``O(B·G·H·E·d)`` instead of ``O(B·E·G·d²)``, with identical results.
 
+When the observation fixes each slot's group (``slot_groups``), step 2 runs group by group on that group's
+slots only, rather than scoring every entity for every group and masking the other groups' out.
+
 Masked entities never receive attention; an empty group gets all-zero weights and a zero embedding and
 is left out of the inter-group softmax, so no NaN arises even when an agent sees nothing at all.
 """
@@ -82,6 +85,15 @@ class GroupedLinear(nn.Module):
         slotted = th.cat([(one_hot.unsqueeze(-1) * x.unsqueeze(-2)).flatten(-2), one_hot], dim=-1)
         return slotted @ th.cat([self.weight.flatten(0, 1), self.bias], dim=0)
 
+    def apply_group(self, x: th.Tensor, group: int) -> th.Tensor:
+        """Group ``group``'s map on every row of ``x``: one plain matmul.
+
+        :param x: ``(..., in_features)``
+        :param group: the group id
+        :return: ``(..., out_features)``
+        """
+        return x @ self.weight[group] + self.bias[group]
+
     def extra_repr(self) -> str:
         return f"in_features={self.in_features}, out_features={self.out_features}, n_groups={self.n_groups}"
 
@@ -120,6 +132,11 @@ class HGAT(nn.Module):
     :param groups: the group ids that can occur (default: all ``n_groups``). Step 2 has parameters and
         cost per non-self group, so leaving out the groups a task never has (navigation has no opponents
         or obstacles) makes the network smaller and faster; entities of other groups get no attention.
+    :param slot_groups: the group of every entity slot, entity 0 included, when the observation fixes them
+        (our MPE entity graphs and flat layouts do). Each group's attention then reads that group's slots
+        only, encoded with that group's map alone, instead of scoring every entity for every group and
+        masking: the same result with less work. The ``entity_group`` input must agree on every real entity
+        (checked).
     """
 
     def __init__(
@@ -132,6 +149,7 @@ class HGAT(nn.Module):
         combine: Literal["concat", "residual"] = "concat",
         activation_fn: type[nn.Module] = nn.ReLU,
         groups: Sequence[int] | None = None,
+        slot_groups: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         if hidden_dim % n_heads != 0:
@@ -162,6 +180,11 @@ class HGAT(nn.Module):
         self.register_buffer(
             "_other_group_ids", th.tensor(self.other_groups, dtype=th.long), persistent=False
         )
+        self.slot_groups = None if slot_groups is None else self._check_slot_groups(slot_groups)
+        if self.slot_groups is not None:
+            self.register_buffer("_slot_groups", th.tensor(self.slot_groups, dtype=th.long), persistent=False)
+            # Each non-self group's slots, as a slice when they are one run (a view, no copy).
+            self._group_slots = [slot_index(self.slot_groups, g) for g in self.other_groups]
 
         n_other, d = len(self.other_groups), hidden_dim
         self.encoder = GroupedLinear(entity_dim, d, n_groups)
@@ -205,29 +228,31 @@ class HGAT(nn.Module):
         batch = entities.shape[0]
         n_other, n_heads, head_dim = len(self.other_groups), self.n_heads, self.head_dim
         entity_mask = entity_mask.bool()
-        # Padding may carry any group id; give it a valid one, it is masked out anyway.
-        entity_group = entity_group.long().masked_fill(~entity_mask, self.self_group)
+        if self.slot_groups is None:
+            # Padding may carry any group id; give it a valid one, it is masked out anyway.
+            entity_group = entity_group.long().masked_fill(~entity_mask, self.self_group)
+            # The ego agent (entity 0) is encoded apart from the others: it is never attended to, and
+            # slicing it out of one embedding tensor would cost a full-size zero-filled gradient.
+            ego = self.activation(self.encoder(entities[:, 0], entity_group[:, 0]))  # (B, d)
+        else:
+            self._check_slot_input(entities, entity_mask, entity_group)
+            ego = self.activation(self.encoder.apply_group(entities[:, 0], self.self_group))
 
-        # Step 1: per-group encoders. The ego agent (entity 0) is encoded apart from the others: it is never
-        # attended to, and slicing it out of one embedding tensor would cost a full-size zero-filled
-        # gradient in the backward pass.
-        ego = self.activation(self.encoder(entities[:, 0], entity_group[:, 0]))  # (B, d)
-        embeddings = self.activation(self.encoder(entities[:, 1:], entity_group[:, 1:]))  # (B, E - 1, d)
-
-        # Step 2: inter-agent attention within each non-self group.
-        membership = (
-            entity_group[:, None, 1:] == self._other_group_ids.view(1, -1, 1)
-        ) & entity_mask[:, None, 1:]
+        # Step 2: inter-agent attention within each non-self group, keys and values folded (module doc).
         query = self.agent_query(ego).view(batch, n_other, n_heads, head_dim)
-        query_in_embedding_space = th.einsum("bghk,ghkd->bghd", query, self.agent_key)
-        logits = th.einsum("bghd,bed->bghe", query_in_embedding_space, embeddings) / math.sqrt(head_dim)
-        agent_weights = masked_softmax(logits, membership.unsqueeze(2))  # (B, G', H, E - 1)
-        pooled = th.einsum("bghe,bed->bghd", agent_weights, embeddings)
+        query_in_embedding_space = th.einsum("bghk,ghkd->bghd", query, self.agent_key) / math.sqrt(head_dim)
+        if self.slot_groups is None:
+            agent_weights, pooled, non_empty = self._pool_any_layout(
+                query_in_embedding_space, entities, entity_mask, entity_group, return_attention
+            )
+        else:
+            agent_weights, pooled, non_empty = self._pool_fixed_layout(
+                query_in_embedding_space, entities, entity_mask, return_attention
+            )
         values = th.einsum("bghd,ghkd->bghk", pooled, self.agent_value).reshape(
             batch, n_other, self.hidden_dim
         )
         group_embeddings = per_group_linear(values, self.agent_out_weight) + self.agent_out_bias
-        non_empty = membership.any(dim=-1)  # (B, G')
         group_embeddings = self.activation(group_embeddings) * non_empty.unsqueeze(-1)
 
         # Step 3: inter-group attention over the non-empty groups.
@@ -246,10 +271,90 @@ class HGAT(nn.Module):
         else:
             features = self.norm(ego + context)
         if return_attention:
-            ego_column = agent_weights.new_zeros(*agent_weights.shape[:-1], 1)  # the ego gets no attention
-            inter_agent = th.cat([ego_column, agent_weights], dim=-1)
-            return features, HGATAttention(inter_agent, group_weights, self.other_groups)
+            assert agent_weights is not None
+            return features, HGATAttention(agent_weights, group_weights, self.other_groups)
         return features
+
+    def _pool_any_layout(
+        self,
+        query: th.Tensor,
+        entities: th.Tensor,
+        entity_mask: th.Tensor,
+        entity_group: th.Tensor,
+        return_weights: bool,
+    ) -> tuple[th.Tensor | None, th.Tensor, th.Tensor]:
+        """Step 2 for any entity layout: every entity is scored for every group, then masked to its own.
+
+        :param query: ``(B, G', H, d)`` queries folded into the embedding space (scaled)
+        :param return_weights: also return the weights (else None)
+        :return: the weights ``(B, G', H, E)`` (zero on the ego column), the attention-pooled embeddings
+            ``(B, G', H, d)`` and which groups are non-empty ``(B, G')``
+        """
+        embeddings = self.activation(self.encoder(entities[:, 1:], entity_group[:, 1:]))  # (B, E - 1, d)
+        membership = (
+            entity_group[:, None, 1:] == self._other_group_ids.view(1, -1, 1)
+        ) & entity_mask[:, None, 1:]
+        logits = th.einsum("bghd,bed->bghe", query, embeddings)
+        weights = masked_softmax(logits, membership.unsqueeze(2))  # (B, G', H, E - 1)
+        pooled = th.einsum("bghe,bed->bghd", weights, embeddings)
+        non_empty = membership.any(dim=-1)
+        if not return_weights:
+            return None, pooled, non_empty
+        ego_column = weights.new_zeros(*weights.shape[:-1], 1)  # the ego gets no attention
+        return th.cat([ego_column, weights], dim=-1), pooled, non_empty
+
+    def _pool_fixed_layout(
+        self, query: th.Tensor, entities: th.Tensor, entity_mask: th.Tensor, return_weights: bool
+    ) -> tuple[th.Tensor | None, th.Tensor, th.Tensor]:
+        """Step 2 when ``slot_groups`` fixes each slot's group: each group encodes and scores its own slots.
+
+        :param query: ``(B, G', H, d)`` queries folded into the embedding space (scaled)
+        :param return_weights: also assemble the ``(B, G', H, E)`` weights (else None is returned)
+        :return: as :meth:`_pool_any_layout`
+        """
+        batch, n_entities = entity_mask.shape
+        pooled, non_empty = [], []
+        weights = query.new_zeros(batch, *query.shape[1:3], n_entities) if return_weights else None
+        for k, (group, slots) in enumerate(zip(self.other_groups, self._group_slots)):
+            mask = entity_mask[:, slots]
+            embeddings = self.activation(self.encoder.apply_group(entities[:, slots], group))  # (B, E_g, d)
+            group_weights = masked_softmax(query[:, k] @ embeddings.transpose(1, 2), mask.unsqueeze(1))
+            pooled.append(group_weights @ embeddings)  # (B, H, d)
+            non_empty.append(mask.any(dim=-1))
+            if weights is not None:
+                weights[:, k][..., slots] = group_weights
+        return weights, th.stack(pooled, dim=1), th.stack(non_empty, dim=1)
+
+    def _check_slot_groups(self, slot_groups: Sequence[int]) -> tuple[int, ...]:
+        slots = tuple(int(g) for g in slot_groups)
+        if not slots or slots[0] != self.self_group:
+            raise ValueError(f"slot_groups {slots} must start with the self group {self.self_group} (entity 0)")
+        if any(not 0 <= g < self.n_groups for g in slots):
+            raise ValueError(f"slot_groups {slots} must be group ids in [0, {self.n_groups})")
+        if self.self_group in slots[1:]:
+            raise ValueError(f"slot_groups {slots}: only entity 0 may be in the self group {self.self_group}")
+        return slots
+
+    def _check_slot_input(self, entities: th.Tensor, entity_mask: th.Tensor, entity_group: th.Tensor) -> None:
+        assert self.slot_groups is not None
+        if entities.shape[1] != len(self.slot_groups):
+            raise ValueError(
+                f"entities hold {entities.shape[1]} slots, but the network was built for the fixed layout "
+                f"slot_groups={self.slot_groups} ({len(self.slot_groups)} slots)"
+            )
+        if ((entity_group.long() != self._slot_groups) & entity_mask).any():
+            raise ValueError(
+                f"entity_group disagrees on a real entity with the fixed layout slot_groups={self.slot_groups} "
+                "the network was built for (from the observation space's bounds)"
+            )
+
+
+def slot_index(slot_groups: Sequence[int], group: int) -> slice | list[int]:
+    """The slots of ``group`` in ``slot_groups``: a slice when they form one run, else their indices."""
+    slots = [i for i, g in enumerate(slot_groups) if g == group]
+    if slots and slots == list(range(slots[0], slots[-1] + 1)):
+        return slice(slots[0], slots[-1] + 1)
+    return slots
 
 
 def check_entity_graph(
