@@ -105,11 +105,11 @@ def grouped_encode(encoder: GroupedLinear, x: th.Tensor, group: th.Tensor) -> th
     width = x.shape[-1]
     groups = th.unique(group).tolist()
     if len(groups) == 1:  # one group (e.g. all teammates): a plain matmul, no gather and scatter
-        return x @ encoder.weight[groups[0], :width] + encoder.bias[groups[0]]
+        return F.linear(x, encoder.weight[groups[0], :width].t(), encoder.bias[groups[0]])
     out = x.new_zeros(*x.shape[:-1], encoder.out_features)
     for g in groups:
         selected = group == g
-        out[selected] = x[selected] @ encoder.weight[g, :width] + encoder.bias[g]
+        out[selected] = F.linear(x[selected], encoder.weight[g, :width].t(), encoder.bias[g])
     return out
 
 

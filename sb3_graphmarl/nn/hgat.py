@@ -92,7 +92,7 @@ class GroupedLinear(nn.Module):
         :param group: the group id
         :return: ``(..., out_features)``
         """
-        return x @ self.weight[group] + self.bias[group]
+        return F.linear(x, self.weight[group].t(), self.bias[group])  # bias fused into the matmul
 
     def extra_repr(self) -> str:
         return f"in_features={self.in_features}, out_features={self.out_features}, n_groups={self.n_groups}"
