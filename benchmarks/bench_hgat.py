@@ -2,7 +2,12 @@
 
 For each team size N, every agent sees itself, N - 1 teammates and N landmarks (E = 2N real entities),
 either unpadded or padded to the entities of N_max = 15 (E_max = 30), the layout one policy uses to serve
-every N. Times are medians over repeats, in milliseconds per batch.
+every N: slot 0 the agent, then N_max - 1 teammate slots and N_max landmark slots, each filled from the
+front, as in the MPE tasks' entity graphs. Two observation spaces: ``fixed``, whose bounds fix each slot's
+group (the MPE tasks' spaces: HGAT attends group by group over each group's own slots), and ``any``, which
+allows every group in every slot (HGAT scores every entity for each group and masks), with attention for
+all five groups or (``groups 3``) for the three a navigation graph has. Times are medians over repeats,
+in milliseconds per batch.
 
 Usage::
 
@@ -26,29 +31,49 @@ from sb3_graphmarl.common.extractors import HGATExtractor
 ENTITY_DIM = 7  # the MPE entity features: rel pos, vel, size, distance, inactive
 
 
+def slot_groups(n_entities: int) -> list[int]:
+    """The group of each slot: the agent, ``n_entities / 2 - 1`` teammates, ``n_entities / 2`` landmarks."""
+    n_slots = n_entities // 2
+    return [0] + [1] * (n_slots - 1) + [2] * n_slots
+
+
 def navigation_batch(
     batch_size: int, n_agents: int, n_entities: int, device: th.device
 ) -> dict[str, th.Tensor]:
-    """Random entity graphs: self, ``n_agents - 1`` teammates, ``n_agents`` landmarks, padded to ``n_entities``."""
-    groups = [0] + [1] * (n_agents - 1) + [2] * n_agents
-    n_real = len(groups)
+    """Random entity graphs of ``n_agents`` agents and landmarks in the slots of :func:`slot_groups`."""
+    n_slots = n_entities // 2
+    real = [0, *range(1, n_agents), *range(n_slots, n_slots + n_agents)]
     entities = th.zeros(batch_size, n_entities, ENTITY_DIM, device=device)
-    entities[:, :n_real] = th.randn(batch_size, n_real, ENTITY_DIM, device=device)
+    entities[:, real] = th.randn(batch_size, len(real), ENTITY_DIM, device=device)
     mask = th.zeros(batch_size, n_entities, device=device)
-    mask[:, :n_real] = 1
-    group = th.zeros(batch_size, n_entities, device=device)
-    group[:, :n_real] = th.tensor(groups, dtype=th.float32, device=device)
-    return {"entities": entities, "entity_mask": mask, "entity_group": group}
+    mask[:, real] = 1
+    group = th.tensor(slot_groups(n_entities), dtype=th.float32, device=device).expand(batch_size, -1)
+    return {"entities": entities, "entity_mask": mask, "entity_group": group.contiguous()}
 
 
-def graph_space(n_entities: int) -> spaces.Dict:
+def graph_space(n_entities: int, layout: str) -> spaces.Dict:
+    """The observation space; ``layout="fixed"`` fixes each slot's group by its bounds, ``"any"`` does not."""
+    if layout == "fixed":
+        groups = np.array(slot_groups(n_entities), dtype=np.int64)
+        group_space = spaces.Box(groups, groups, dtype=np.int64)
+    else:
+        group_space = spaces.Box(0, 4, (n_entities,), np.int64)
     return spaces.Dict(
         {
             "entities": spaces.Box(-np.inf, np.inf, (n_entities, ENTITY_DIM), np.float32),
             "entity_mask": spaces.Box(0, 1, (n_entities,), np.int8),
-            "entity_group": spaces.Box(0, 4, (n_entities,), np.int64),
+            "entity_group": group_space,
         }
     )
+
+
+#: (layout, groups, input checks) of the timed extractors; the groups are read off the space when None.
+VARIANTS = (
+    ("any", None, True),
+    ("any", None, False),
+    ("any", ("self", "teammates", "landmarks"), True),
+    ("fixed", None, True),
+)
 
 
 def forward(extractor: HGATExtractor, batch: dict[str, th.Tensor]) -> None:
@@ -61,20 +86,23 @@ def forward_backward(extractor: HGATExtractor, batch: dict[str, th.Tensor]) -> N
     extractor(batch).square().mean().backward()
 
 
-def time_call(fn, repeats: int, warmup: int, device: th.device) -> float:
-    """Median wall time of ``fn()`` in milliseconds."""
-    for _ in range(warmup):
-        fn()
-    times = []
+def time_calls(fns: list, repeats: int, warmup: int, device: th.device) -> list[float]:
+    """Median wall time of each ``fn()`` in milliseconds, the calls taken in turn (one of each per repeat)
+    so that every function meets the same load on a busy machine."""
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        if device.type == "cuda":
-            th.cuda.synchronize(device)
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            th.cuda.synchronize(device)
-        times.append(1e3 * (time.perf_counter() - start))
-    return statistics.median(times)
+        for fn, fn_times in zip(fns, times):
+            if device.type == "cuda":
+                th.cuda.synchronize(device)
+            start = time.perf_counter()
+            fn()
+            if device.type == "cuda":
+                th.cuda.synchronize(device)
+            fn_times.append(1e3 * (time.perf_counter() - start))
+    return [statistics.median(fn_times) for fn_times in times]
 
 
 def bench(args: argparse.Namespace) -> list[dict]:
@@ -83,26 +111,33 @@ def bench(args: argparse.Namespace) -> list[dict]:
     rows = []
     for n_agents in args.n_agents:
         for n_entities in sorted({2 * n_agents, 2 * args.n_max}):
-            for check_inputs in (True, False):
-                extractor = HGATExtractor(
-                    graph_space(n_entities),
+            batch = navigation_batch(args.batch_size, n_agents, n_entities, device)
+            extractors = [
+                HGATExtractor(
+                    graph_space(n_entities, layout),
                     hidden_dim=args.hidden_dim,
                     n_heads=args.n_heads,
                     check_inputs=check_inputs,
+                    groups=groups,
                 ).to(device)
-                batch = navigation_batch(args.batch_size, n_agents, n_entities, device)
-
+                for layout, groups, check_inputs in VARIANTS
+            ]
+            forward_ms = time_calls([partial(forward, e, batch) for e in extractors], args.repeats, args.warmup, device)
+            backward_ms = time_calls(
+                [partial(forward_backward, e, batch) for e in extractors], args.repeats, args.warmup, device
+            )
+            for (layout, _, check_inputs), extractor, fwd, fwd_bwd in zip(
+                VARIANTS, extractors, forward_ms, backward_ms
+            ):
                 rows.append(
                     {
                         "n_agents": n_agents,
                         "n_entities": n_entities,
+                        "layout": layout,
+                        "groups": len(extractor.hgat.groups),
                         "check_inputs": check_inputs,
-                        "forward_ms": time_call(
-                            partial(forward, extractor, batch), args.repeats, args.warmup, device
-                        ),
-                        "forward_backward_ms": time_call(
-                            partial(forward_backward, extractor, batch), args.repeats, args.warmup, device
-                        ),
+                        "forward_ms": fwd,
+                        "forward_backward_ms": fwd_bwd,
                     }
                 )
     return rows
@@ -135,10 +170,11 @@ def main() -> None:
     print(
         f"HGATExtractor, batch {args.batch_size}, d={args.hidden_dim}, heads={args.n_heads}, device {args.device}"
     )
-    print(f"{'N':>3} {'E':>3} {'checks':>6} {'forward ms':>11} {'fwd+bwd ms':>11}")
+    print(f"{'N':>3} {'E':>3} {'layout':>6} {'groups':>6} {'checks':>6} {'forward ms':>11} {'fwd+bwd ms':>11}")
     for row in rows:
         print(
-            f"{row['n_agents']:>3} {row['n_entities']:>3} {row['check_inputs']!s:>6} "
+            f"{row['n_agents']:>3} {row['n_entities']:>3} {row['layout']:>6} {row['groups']:>6} "
+            f"{row['check_inputs']!s:>6} "
             f"{row['forward_ms']:>11.2f} {row['forward_backward_ms']:>11.2f}"
         )
     if args.json:
