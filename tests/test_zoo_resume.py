@@ -4,6 +4,7 @@ benchmark taking a cut-off run on from its checkpoint."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 
 import numpy as np
@@ -103,7 +104,12 @@ def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, m
     assert not (run / "graphmarl-Combat-3m-v0.zip").exists()
     # The model the crash stopped is not evaluated once more (RL Zoo would, in a finally).
     assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [200, 400]
-    rows_before = len(monitor_rows(run))
+    rows_before = monitor_rows(run)
+    with open(run / "monitor.csv", "rb") as handle:  # bytes: csv ends its rows with \r\n
+        at_checkpoint = handle.read(progress["monitor_bytes"]).decode()
+    rows_at_checkpoint = list(csv.DictReader(io.StringIO(at_checkpoint.split("\n", 1)[1])))
+    cut_off_rows = rows_before[len(rows_at_checkpoint) :]
+    assert cut_off_rows and rows_before[: len(rows_at_checkpoint)] == rows_at_checkpoint
     config_before = (run / "graphmarl-Combat-3m-v0" / "args.yml").read_text()
 
     capsys.readouterr()
@@ -117,7 +123,11 @@ def test_a_cut_off_run_goes_on_from_its_checkpoint_in_its_own_folder(tmp_path, m
     np.testing.assert_allclose(evaluations["results"][:2], progress["evaluation"]["results"])
     model = QMIX.load(run / "graphmarl-Combat-3m-v0.zip")
     assert model.num_timesteps == 600
-    assert len(monitor_rows(run)) > rows_before  # appended to, under the one header
+    # Appended to under the one header, from where the file stood at the checkpoint: the episodes the
+    # cut-off sitting finished after it are gone (the resumed sitting's own follow).
+    rows = monitor_rows(run)
+    assert rows[: len(rows_at_checkpoint)] == rows_at_checkpoint and len(rows) > len(rows_at_checkpoint)
+    assert rows[len(rows_at_checkpoint) : len(rows_before)] != cut_off_rows
     assert (run / "graphmarl-Combat-3m-v0" / "args.yml").read_text() == config_before  # the run's own config
 
 
@@ -238,3 +248,14 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
     assert row["run_folder"] == cut_row["run_folder"]
     (status,) = suite_status(suite, logs, train_args)
     assert status["state"] == "finished" and status["mean_return"] == row["mean_return"]
+
+
+def test_a_monitor_file_shorter_than_at_the_checkpoint_is_refused(tmp_path):
+    from sb3_graphmarl.common.vec_env import EpisodeStatsVecMonitor
+
+    (tmp_path / "monitor.csv").write_text('#{"t_start": 0}\nr,l,t\n1.0,5,0.1\n')
+    env = make_joint_vec_env(ENV, n_envs=1, seed=0)
+    with pytest.raises(ValueError, match="fewer than the 999 it had at the checkpoint"):
+        EpisodeStatsVecMonitor(env, filename=str(tmp_path), append=True, keep_bytes=999)
+    EpisodeStatsVecMonitor(env, filename=str(tmp_path), append=True, keep_bytes=22)
+    assert (tmp_path / "monitor.csv").read_text() == '#{"t_start": 0}\nr,l,t\n'  # cut back to the header

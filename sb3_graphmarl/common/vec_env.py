@@ -511,6 +511,9 @@ class EpisodeStatsVecMonitor(VecMonitor):
     :param info_keywords: final-info keys to record beside return, length and time
     :param append: add to an existing file instead of starting it anew (a resumed run; its times then
         count from this sitting's start)
+    :param keep_bytes: with ``append``, first cut the existing file back to its first ``keep_bytes`` bytes
+        (its size at the checkpoint a run resumes from, :meth:`written_bytes`), dropping the episodes of the
+        sitting that was cut off after it
     """
 
     def __init__(
@@ -519,19 +522,36 @@ class EpisodeStatsVecMonitor(VecMonitor):
         filename: str | None = None,
         info_keywords: tuple[str, ...] = (),
         append: bool = False,
+        keep_bytes: int | None = None,
     ) -> None:
         super().__init__(venv, filename=None if append else filename, info_keywords=info_keywords)
-        if append and filename:
-            # ResultsWriter's own naming: a folder gets monitor.csv, another path the .monitor.csv suffix.
-            path = filename if filename.endswith(Monitor.EXT) else (
+        # ResultsWriter's own naming: a folder gets monitor.csv, another path the .monitor.csv suffix.
+        self.path = None if filename is None else (
+            filename if filename.endswith(Monitor.EXT) else (
                 os.path.join(filename, Monitor.EXT) if os.path.isdir(filename) else f"{filename}.{Monitor.EXT}"
             )
+        )
+        if append and filename:
+            path = self.path
+            assert path is not None
+            if keep_bytes is not None and os.path.isfile(path):
+                size = os.path.getsize(path)
+                if size < keep_bytes:
+                    raise ValueError(
+                        f"monitor file {path} has {size} bytes, fewer than the {keep_bytes} it had at the "
+                        "checkpoint: it was changed since, so its episodes cannot be taken on"
+                    )
+                os.truncate(path, keep_bytes)
             self.results_writer = ResultsWriter(
                 filename,
                 header={"t_start": self.t_start, "env_id": str(venv.spec.id if getattr(venv, "spec", None) else None)},
                 extra_keys=info_keywords,
                 override_existing=not os.path.isfile(path),
             )
+
+    def written_bytes(self) -> int | None:
+        """Size of the monitor file so far (every finished episode is flushed to it), None without one."""
+        return os.path.getsize(self.path) if self.path is not None and os.path.isfile(self.path) else None
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()

@@ -26,8 +26,9 @@ model, its replay buffer and the evaluations so far are saved in ``<run folder>/
 (:class:`~sb3_graphmarl.common.checkpoints.CheckpointFolder`; removed once the run has trained all its
 steps). With ``--resume``, the newest run of the algorithm and env under ``-f``, if it has such a
 checkpoint, is taken on in its own folder: the model and buffer are loaded, the step counter, exploration
-schedule and evaluation record go on from the checkpoint, the monitor file is appended to, and the
-run's config files are kept. The worlds restart from a reset and the random streams are seeded anew
+schedule and evaluation record go on from the checkpoint, the monitor file goes on from where it stood
+at the checkpoint (the episodes the cut-off sitting finished after it are dropped), and the run's config
+files are kept. The worlds restart from a reset and the random streams are seeded anew
 from the run's seed and the step resumed at, so a resumed run is reproducible but is not the
 uninterrupted run; ``progress.json`` and the summary list where it resumed.
 
@@ -339,6 +340,7 @@ class GraphMARLExperimentManager(ExperimentManager):
         self.run_identity = run_identity
         #: The checkpoint this sitting resumes from (None: a new run)
         self.resumed_from: Checkpoint | None = None
+        self._train_monitor: EpisodeStatsVecMonitor | None = None
         #: Team steps at which this run was resumed, over all its sittings
         self.resumed_at: list[int] = []
         self._earlier_wall_seconds = 0.0
@@ -403,6 +405,7 @@ class GraphMARLExperimentManager(ExperimentManager):
             "wall_seconds": self._earlier_wall_seconds + time.perf_counter() - self._sitting_created,
             "resumed_at": self.resumed_at,
             "evaluation": self.eval_callback.state_dict() if self.eval_callback is not None else None,
+            "monitor_bytes": self._train_monitor.written_bytes() if self._train_monitor is not None else None,
         }
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -471,8 +474,19 @@ class GraphMARLExperimentManager(ExperimentManager):
         if self.shared_layout and not eval_env:
             self.agents_per_team = env.n_agents
         info_keywords = tuple(self.monitor_kwargs.get("info_keywords", EPISODE_INFO_KEYS))
-        append = self.resumed_from is not None  # a resumed run's episodes go on in its monitor file
-        env = EpisodeStatsVecMonitor(env, filename=log_dir, info_keywords=info_keywords, append=append)
+        # A resumed run's episodes go on in its monitor file, from where it stood at the checkpoint.
+        append = self.resumed_from is not None
+        keep_bytes = self.resumed_from.progress.get("monitor_bytes") if self.resumed_from is not None else None
+        monitor = EpisodeStatsVecMonitor(
+            env,
+            filename=log_dir,
+            info_keywords=info_keywords,
+            append=append,
+            keep_bytes=keep_bytes,
+        )
+        if not eval_env:
+            self._train_monitor = monitor
+        env = monitor
         if self.vec_env_wrapper is not None:
             env = self.vec_env_wrapper(env)
         env = self._maybe_normalize(env, eval_env)
