@@ -17,6 +17,7 @@ from sb3_graphmarl.vd.algorithm import (
     GACG,
     QMIX,
     ValueDecomposition,
+    episode_ends,
     one_step_targets,
     td_lambda_targets,
 )
@@ -82,6 +83,22 @@ def test_truncated_episodes_bootstrap_and_terminated_do_not() -> None:
     last = th.arange(len(lengths)), lengths - 1
     expected = batch.rewards[last] + model.gamma * (1 - terminated)
     assert th.allclose(targets[last], expected)
+    # Ending a truncation like a termination: no episode's last transition bootstraps.
+    ends = episode_ends(batch.filled)
+    assert th.equal(ends[last], th.ones(len(lengths))) and ends.sum() == len(lengths)
+    inside = (batch.filled - ends).bool()
+    ended = batch.terminated.sum(1) == 1
+    for td_lambda in (None, 0.6):
+        model.td_lambda = td_lambda
+        model.time_limit_bootstrap = False
+        without = model.compute_targets(batch, next_values)
+        model.time_limit_bootstrap = True
+        bootstrapped = model.compute_targets(batch, next_values)
+        assert th.allclose(without[last], batch.rewards[last])
+        assert not th.allclose(without[last], bootstrapped[last])  # the truncated episodes' ends
+        assert th.allclose(without[ended], bootstrapped[ended])  # terminated episodes: the same targets
+        if td_lambda is None:  # 1-step: only the last transitions differ
+            assert th.allclose(without[inside], bootstrapped[inside])
 
 
 # ----------------------------------------------------------------------------------------- masks

@@ -45,6 +45,13 @@ def one_step_targets(
     return rewards + gamma * (1.0 - terminated) * next_values
 
 
+def episode_ends(filled: th.Tensor) -> th.Tensor:
+    """``(B, T)`` float, 1 at the last transition of each episode (terminated or truncated) of a batch
+    whose ``filled`` mask is 1 on the transitions that exist."""
+    following = th.cat([filled[:, 1:], th.zeros_like(filled[:, :1])], dim=1)
+    return filled * (1.0 - following)
+
+
 def td_lambda_targets(
     rewards: th.Tensor,
     terminated: th.Tensor,
@@ -99,6 +106,11 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
     :param exploration_anneal_steps: env steps of the linear epsilon anneal
     :param td_lambda: None for 1-step targets, else the TD(lambda) parameter
     :param double_q: pick the next actions with the online network
+    :param time_limit_bootstrap: a time-limit truncation bootstraps from the value of the episode's last
+        state (pymarl with SMAC, which marks it ``episode_limit``; the default). False ends it like a
+        termination (EPyMARL's runner under gymnasium's ``TimeLimit``), which pins the value of states
+        whose episodes only ever end at the limit, such as a team that keeps out of the enemy's reach, to
+        the rewards they bring
     :param max_grad_norm: gradient-norm clipping threshold (None: no clipping)
     :param replay_buffer_kwargs: extra keyword arguments of :class:`EpisodeReplayBuffer`
     :param policy_kwargs: keyword arguments of the policy (``coordination``, ``coordination_kwargs``,
@@ -135,6 +147,7 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
         exploration_anneal_steps: int = 50_000,
         td_lambda: float | None = None,
         double_q: bool = True,
+        time_limit_bootstrap: bool = True,
         max_grad_norm: float | None = 10.0,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -186,6 +199,7 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
         self.exploration_rate = exploration_initial_eps
         self.td_lambda = td_lambda
         self.double_q = double_q
+        self.time_limit_bootstrap = time_limit_bootstrap
         self.max_grad_norm = max_grad_norm
         self._last_target_update_episode = 0
         self._episodes_since_update = 0
@@ -471,11 +485,10 @@ class ValueDecomposition(AtomicSaveMixin, OffPolicyAlgorithm):
 
     def compute_targets(self, batch: EpisodeBatch, next_values: th.Tensor) -> th.Tensor:
         """1-step or TD(lambda) targets ``(B, T)`` from the target ``Q_tot`` of each next state."""
+        terminated = batch.terminated if self.time_limit_bootstrap else episode_ends(batch.filled)
         if self.td_lambda is None:
-            return one_step_targets(batch.rewards, batch.terminated, next_values, self.gamma)
-        return td_lambda_targets(
-            batch.rewards, batch.terminated, batch.filled, next_values, self.gamma, self.td_lambda
-        )
+            return one_step_targets(batch.rewards, terminated, next_values, self.gamma)
+        return td_lambda_targets(batch.rewards, terminated, batch.filled, next_values, self.gamma, self.td_lambda)
 
     def compute_loss(self, batch: EpisodeBatch) -> tuple[th.Tensor, dict[str, float]]:
         """The training loss of one episode batch and its diagnostics."""
