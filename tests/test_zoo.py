@@ -486,6 +486,9 @@ def test_benchmark_resume_reuses_finished_runs_with_the_same_command(tmp_path, m
     train_args = ["--eval-freq", "1000", "--eval-episodes", "2", "--n-eval-envs", "2", "-params", "batch_size:2"]
     (first,) = run_suite(suite, str(tmp_path), extra_args=train_args)
     assert first["status"] == "ok" and first["timesteps"] == 300
+    # The training's output is kept beside its run folder, under a line naming the command.
+    log_lines = (tmp_path / "seed_0" / "qmix" / (TINY_ENV.replace("/", "-") + ".train.log")).read_text().splitlines()
+    assert log_lines[0].startswith("# ") and "--algo qmix" in log_lines[0] and len(log_lines) > 1
 
     def no_training(*args, **kwargs):
         raise AssertionError("a finished run was trained again")
@@ -613,6 +616,32 @@ with ThreadPoolExecutor(1) as pool, benchmark.trainings_end_with_this_process():
     print(next(iter(benchmark._RUNNING)).pid, flush=True)
     future.result()
 """
+
+
+STOPPED_SUITE = """
+import time
+from sb3_graphmarl.zoo import benchmark
+
+def slow_run(algo, env, seed, command, log_folder, resume=False):
+    print("started", seed, flush=True)
+    time.sleep(3)
+    return dict(algo=algo, env=env, seed=seed, status="ok", win_rate=None, seconds=3)
+
+benchmark._run_one = slow_run
+benchmark.run_suite(benchmark.Suite(("qmix",), ("graphmarl/Combat-3m-v0",), (0, 1, 2), 100), "unused", jobs=1)
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGTERM is POSIX")
+def test_a_terminated_benchmark_starts_none_of_its_queued_runs():
+    import signal
+    import subprocess
+
+    runner = subprocess.Popen([sys.executable, "-c", STOPPED_SUITE], stdout=subprocess.PIPE, text=True)
+    assert runner.stdout.readline() == "started 0\n"
+    runner.send_signal(signal.SIGTERM)
+    assert runner.wait(timeout=30) == 128 + signal.SIGTERM
+    assert runner.stdout.read() == ""  # seeds 1 and 2 never started
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="SIGTERM and sleep are POSIX")

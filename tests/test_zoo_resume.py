@@ -224,7 +224,7 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
     train_args = ["--eval-freq", "200", "--eval-episodes", "2", "--n-eval-envs", "2", "-params", "batch_size:2"]
     launched = []
 
-    def run_in_this_process(command):
+    def run_in_this_process(command, log_path=None):
         launched.append(command)
         with monkeypatch.context() as patch:
             if "--resume" not in command:

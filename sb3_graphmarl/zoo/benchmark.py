@@ -117,18 +117,40 @@ _RUNNING: set[subprocess.Popen] = set()
 _RUNNING_LOCK = threading.Lock()
 
 
-def run_training(command: list[str]) -> subprocess.CompletedProcess:
+def run_training(command: list[str], log_path: str | None = None) -> subprocess.CompletedProcess:
     """Run one training command to its end (as ``subprocess.run`` with captured output), known to
-    :func:`trainings_end_with_this_process` while it runs."""
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    with _RUNNING_LOCK:
-        _RUNNING.add(process)
+    :func:`trainings_end_with_this_process` while it runs.
+
+    :param log_path: append the training's standard output (SB3's logger tables: losses, Q-values,
+        epsilon...) to this file, after a line naming the command, instead of capturing it
+    """
+    log = None
+    if log_path is not None:
+        os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
+        log = open(log_path, "a")
+        log.write(f"# {shlex.join(command)}  ({time.strftime('%Y-%m-%d %H:%M:%S')})\n")
+        log.flush()
     try:
-        stdout, stderr = process.communicate()
-    finally:
+        process = subprocess.Popen(
+            command, stdout=log if log is not None else subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         with _RUNNING_LOCK:
-            _RUNNING.discard(process)
+            _RUNNING.add(process)
+        try:
+            stdout, stderr = process.communicate()
+        finally:
+            with _RUNNING_LOCK:
+                _RUNNING.discard(process)
+    finally:
+        if log is not None:
+            log.close()
     return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
+
+
+def training_log_path(log_folder: str, algo: str, env: str, seed: int) -> str:
+    """Where a suite run's training output goes: ``seed_<s>/<algo>/<env>.train.log``, beside its run
+    folders (every sitting and attempt of the run appends to it)."""
+    return os.path.join(log_folder, f"seed_{seed}", algo, env.replace("/", "-") + ".train.log")
 
 
 @contextlib.contextmanager
@@ -177,7 +199,10 @@ def _run_one(
 ) -> dict[str, object]:
     progress = interrupted_run(algo, env, seed, command, log_folder) if resume else None
     start = time.perf_counter()
-    completed = run_training([*command, "--resume"] if progress is not None else command)
+    completed = run_training(
+        [*command, "--resume"] if progress is not None else command,
+        log_path=training_log_path(log_folder, algo, env, seed),
+    )
     seconds = time.perf_counter() - start + (progress["wall_seconds"] if progress is not None else 0.0)
     succeeded = completed.returncode == 0
     row: dict[str, object] = dict(
@@ -340,18 +365,26 @@ def run_suite(
     commands = suite_commands(suite, log_folder, extra_args, checkpoint_every)
     # Left in this order, the trainings are stopped before the pool waits for them.
     with ThreadPoolExecutor(max_workers=jobs) as pool, trainings_end_with_this_process():
-        pending = []
-        for algo, env, seed, command in commands:
-            row = finished_row(algo, env, seed, command, log_folder) if resume else None
-            pending.append(row if row is not None else pool.submit(_run_one, algo, env, seed, command, log_folder, resume))
-        rows = []
-        for item in pending:
-            row = item if isinstance(item, dict) else item.result()
-            rows.append(row)
-            if record_folder is not None:
-                record_run(row, log_folder, record_folder)
-            origin = "finished before" if isinstance(item, dict) else f"{row['seconds']} s"
-            print(f"{row['algo']} {row['env']} seed {row['seed']}: {row['status']}, win rate {row['win_rate']}, {origin}")
+        try:
+            pending = []
+            for algo, env, seed, command in commands:
+                row = finished_row(algo, env, seed, command, log_folder) if resume else None
+                pending.append(
+                    row if row is not None else pool.submit(_run_one, algo, env, seed, command, log_folder, resume)
+                )
+            rows = []
+            for item in pending:
+                row = item if isinstance(item, dict) else item.result()
+                rows.append(row)
+                if record_folder is not None:
+                    record_run(row, log_folder, record_folder)
+                origin = "finished before" if isinstance(item, dict) else f"{row['seconds']} s"
+                print(f"{row['algo']} {row['env']} seed {row['seed']}: {row['status']}, win rate {row['win_rate']}, {origin}")
+        except BaseException:
+            # Before the running trainings are stopped: else a worker freed by a stopped one would start the
+            # next queued run, and the pool would wait for the rest of the grid.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return rows
 
 
