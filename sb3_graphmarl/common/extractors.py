@@ -109,24 +109,20 @@ class HGATExtractor(BaseFeaturesExtractor):
         else:
             layout = None
             entity_dim = self._check_graph_space(observation_space, len(group_names))
+        slot_groups = (
+            layout.entity_groups
+            if layout is not None
+            else fixed_slot_groups(observation_space[self.group_key])  # type: ignore[index]
+        )
         if groups is not None:
             unknown = [name for name in groups if name not in group_names]
             if unknown:
                 raise ValueError(f"groups {unknown} are not among the group_names {group_names}")
             group_ids: tuple[int, ...] | None = tuple(group_names.index(name) for name in groups)
         else:
-            group_ids = (
-                tuple(sorted(set(layout.entity_groups)))
-                if layout is not None
-                else fixed_group_ids(observation_space[self.group_key])  # type: ignore[index]
-            )
+            group_ids = None if slot_groups is None else tuple(sorted(set(slot_groups)))
             if group_ids is not None and len(group_ids) < 2:
                 group_ids = None  # an ego-only observation: keep HGAT's usual (all-empty) groups
-        slot_groups = (
-            layout.entity_groups
-            if layout is not None
-            else fixed_slot_groups(observation_space[self.group_key])  # type: ignore[index]
-        )
         hgat = HGAT(
             entity_dim,
             n_groups=len(group_names),
