@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import graphmarl_envs.mpe  # noqa: F401  (registers the batched MPE tasks)
 import numpy as np
@@ -409,6 +410,43 @@ def test_joint_replay_stores_teams_and_scales_rewards():
     sample = buffer.sample(8)
     assert sample.actions.shape == (8, 2) and sample.rewards.shape == (8, 2) and sample.dones.shape == (8, 1)
     assert sample.observations["obs"].shape == (8, 2, 3)
+
+
+@pytest.mark.parametrize("steps", [3, 10, 13])  # part-filled, exactly full, wrapped around
+def test_joint_replay_pickles_only_what_it_holds(steps):
+    space = spaces.Dict(
+        {"obs": spaces.Box(-1, 1, (2, 64), np.float32), "alive": spaces.Box(0, 1, (2,), np.int8)}
+    )
+    buffer = JointReplayBuffer(20, space, spaces.MultiDiscrete([4, 4]), device="cpu", n_envs=2)
+    rng = np.random.default_rng(0)
+
+    def add(target: JointReplayBuffer, step: int) -> None:
+        obs = {key: rng.uniform(0, 1, (2, *s.shape)).astype(s.dtype) for key, s in space.spaces.items()}
+        done = np.array([step % 4 == 3] * 2)
+        infos = [{"TimeLimit.truncated": step % 8 == 7}] * 2
+        target.add(obs, obs, rng.integers(0, 4, (2, 2)), np.ones(2, np.float32), done, infos)
+
+    for step in range(steps):
+        add(buffer, step)
+    restored = pickle.loads(pickle.dumps(buffer))
+    held = min(steps, buffer.buffer_size)
+    assert (restored.pos, restored.full, restored.size()) == (buffer.pos, buffer.full, held)
+    for name in ("actions", "rewards", "dones", "timeouts"):
+        np.testing.assert_array_equal(getattr(restored, name), getattr(buffer, name))
+    for store in ("observations", "next_observations"):
+        for key, value in getattr(buffer, store).items():
+            np.testing.assert_array_equal(getattr(restored, store)[key], value)
+    np.testing.assert_allclose(restored.reward_std(), buffer.reward_std())
+    # The pickle holds the written rows and the object's other fields, never the unwritten rows.
+    stores = [buffer.actions, buffer.rewards, buffer.dones, buffer.timeouts]
+    stores += [*buffer.observations.values(), *buffer.next_observations.values()]
+    row_bytes = sum(store[0].nbytes for store in stores)
+    assert held * row_bytes < len(pickle.dumps(buffer)) < held * row_bytes + 4096
+    add(restored, steps)  # and it goes on filling where it stopped
+    assert restored.size() == min(steps + 1, buffer.buffer_size)
+    whole = JointReplayBuffer.__new__(JointReplayBuffer)  # a pickle of whole stores (older checkpoints)
+    whole.__setstate__(buffer.__dict__.copy())
+    np.testing.assert_array_equal(whole.observations["obs"], buffer.observations["obs"])
 
 
 def test_bad_input_raises_clear_errors(graph_env):

@@ -196,6 +196,44 @@ class JointReplayBuffer(BaseBuffer):
             self.full = True
             self.pos = 0
 
+    # One row per buffer position in each of these (the observation stores are dicts of such arrays).
+    _ROW_STORES = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle (``save_replay_buffer``, checkpoints) only the rows written so far: a buffer saved early in
+        a run costs what it holds, not its capacity (200k entries of 10-agent teams are 3.2 GB)."""
+        state = self.__dict__.copy()
+        if not self.full:
+            rows = self.pos
+            for name in self._ROW_STORES:
+                store = state[name]
+                if isinstance(store, dict):
+                    state[name] = {key: value[:rows] for key, value in store.items()}
+                else:
+                    state[name] = store[:rows]
+            state["_stored_rows"] = rows
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickle of :meth:`__getstate__`, giving the stores back their full capacity (unwritten
+        rows are zeros, as after ``__init__``). Pickles of whole stores load as they are."""
+        rows = state.pop("_stored_rows", None)
+        self.__dict__.update(state)
+        if rows is None:
+            return
+
+        def regrow(stored: np.ndarray) -> np.ndarray:
+            store = np.zeros((self.buffer_size, *stored.shape[1:]), dtype=stored.dtype)
+            store[:rows] = stored
+            return store
+
+        for name in self._ROW_STORES:
+            stored = getattr(self, name)
+            if isinstance(stored, dict):
+                setattr(self, name, {key: regrow(value) for key, value in stored.items()})
+            else:
+                setattr(self, name, regrow(stored))
+
     def reward_std(self) -> np.ndarray:
         """:return: ``(N,)`` standard deviation of the stored rewards per agent"""
         count = self.size() * self.n_envs
