@@ -30,7 +30,9 @@ Usage::
 Results go to ``<out>.json`` (one row per run, written after every run so a long study can be followed
 or resumed with ``--resume``) and ``<out>.md`` (the tables). Several processes may share an ``--out``
 (say ``--algos maac`` in one and ``--algos mahgac`` in another, with ``--resume``): each row is added to
-the file as it is then, under a lock.
+the file as it is then, under a lock. Processes may also share runs (the same command twice, with
+``--resume``): a process claims a run when it starts it (:func:`claim_run`), and skips runs that another
+process holds or has finished meanwhile.
 
 MAHGAC and MAAC runs save their model and replay buffer every ``--checkpoint-every`` team steps under
 ``<out>_checkpoints/`` (removed once the run has its row), and ``--resume`` takes an interrupted run on from
@@ -269,6 +271,44 @@ def checkpoint_folder(job: tuple[str, str, int, int], args: argparse.Namespace) 
     """Where the checkpoints of one run go: ``<out>_checkpoints/<algo>_<task>_N<N>_seed<seed>``."""
     algo, task, n_agents, seed = job
     return checkpoint_root(args) / f"{algo}_{task}_N{n_agents}_seed{seed}"
+
+
+def claim_run(job: tuple[str, str, int, int], args: argparse.Namespace) -> Any | None:
+    """Claim ``job`` for this process: an exclusive lock on ``<out>_checkpoints/<run>.claim``, held while
+    the file stays open (the system drops it when the process ends, however it ends).
+
+    :return: the open claim file, or None when another process holds the run
+    """
+    root = checkpoint_root(args)
+    root.mkdir(parents=True, exist_ok=True)
+    claim = open(root / f"{checkpoint_folder(job, args).name}.claim", "w")  # noqa: SIM115 (held open)
+    if fcntl is not None:  # without locks (Windows) every process runs what it is given
+        try:
+            fcntl.flock(claim, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            claim.close()
+            return None
+    return claim
+
+
+def release_run(claim: Any, finished: bool) -> None:
+    """Give a claim up. A finished run's claim file is removed (its row is in the file by then, which is
+    what a process claiming it afterwards checks); an unfinished one's stays for the next claimant, so
+    that two processes never hold locks on different files of one run."""
+    if finished:
+        Path(claim.name).unlink(missing_ok=True)
+    claim.close()
+
+
+def finished_jobs(rows: list[dict[str, Any]], args: argparse.Namespace) -> set[tuple[str, str, int, int]]:
+    """The runs of ``rows`` that this study counts as done (same budget, and same soft actor-critic
+    settings for those rows)."""
+    variant = soft_ac_variant({"profile": args.profile, "agent_id": not args.no_agent_id})
+    return {
+        (r["algo"], r["task"], r["N"], r["seed"])
+        for r in rows
+        if r["timesteps"] == args.timesteps and (r["algo"] not in SOFT_AC_ALGOS or soft_ac_variant(r) == variant)
+    }
 
 
 def run_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -523,6 +563,11 @@ def exit_with_parent(parent_pid: int, poll_seconds: float = 5.0) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def read_rows(json_path: Path) -> list[dict[str, Any]]:
+    """The rows of ``json_path`` (none when it does not exist yet)."""
+    return json.loads(json_path.read_text()) if json_path.exists() else []
+
+
 def append_row(json_path: Path, row: dict[str, Any], keep_existing: bool) -> list[dict[str, Any]]:
     """Add ``row`` to the rows of ``json_path`` (read again now, so that runs of the same study in other
     processes keep theirs) and write them back atomically, under a lock on ``<json>.lock``.
@@ -533,7 +578,7 @@ def append_row(json_path: Path, row: dict[str, Any], keep_existing: bool) -> lis
     with open(json_path.with_name(json_path.name + ".lock"), "w") as lock:
         if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)
-        rows = json.loads(json_path.read_text()) if keep_existing and json_path.exists() else []
+        rows = read_rows(json_path) if keep_existing else []
         rows.append(row)
         write_text_atomically(json_path, json.dumps(rows, indent=1))
     return rows
@@ -614,36 +659,52 @@ def main() -> None:
     json_path, md_path = args.out.with_suffix(".json"), args.out.with_suffix(".md")
     json_path.parent.mkdir(parents=True, exist_ok=True)
     keep_existing = args.resume or args.report
-    rows: list[dict[str, Any]] = json.loads(json_path.read_text()) if keep_existing and json_path.exists() else []
-    done = {
-        (r["algo"], r["task"], r["N"], r["seed"])
-        for r in rows
-        if r["timesteps"] == args.timesteps
-        and (
-            r["algo"] not in SOFT_AC_ALGOS
-            or soft_ac_variant(r) == soft_ac_variant({"profile": args.profile, "agent_id": not args.no_agent_id})
-        )
-    }
+    rows = read_rows(json_path) if keep_existing else []
     if args.report and not rows:
         parser.error(f"--report: no rows in {json_path}")
-    todo = [] if args.report else [job for job in jobs if job not in done]
+    done = finished_jobs(rows, args)
+    pending = [] if args.report else [job for job in jobs if job not in done]
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no torch state crosses a fork
     with concurrent.futures.ProcessPoolExecutor(
         args.jobs, mp_context=context, initializer=exit_with_parent, initargs=(os.getpid(),)
     ) as pool:
-        futures = [pool.submit(run_one, job, args) for job in todo]
-        for future in concurrent.futures.as_completed(futures):
-            row = future.result()
-            rows = append_row(json_path, row, keep_existing)  # a long study survives a crash
-            keep_existing = True  # a fresh study replaces the old file with its first row only
-            print(
-                f"{row['algo']:9s} {row['task']:24s} N={row['N']:2d} seed={row['seed']}  "
-                f"S={100 * row['success_rate']:5.1f}%  MEL={row['mean_episode_length']:5.1f}  "
-                f"R={row['mean_team_return']:7.2f}  train {row['train_seconds']:7.1f}s",
-                flush=True,
-            )
-            job = (row["algo"], row["task"], row["N"], row["seed"])
-            CheckpointFolder(checkpoint_folder(job, args)).remove()  # the run is in the table now
+        running: dict[concurrent.futures.Future, tuple[tuple[str, str, int, int], Any]] = {}
+
+        def start_runs() -> None:
+            """Claim and start runs until every worker is busy; a run is claimed when it starts, not
+            when queued, so that other processes of the study can take the ones this one has not begun."""
+            while pending and len(running) < args.jobs:
+                job = pending.pop(0)
+                claim = claim_run(job, args)
+                if claim is None:
+                    print(f"{job}: another process is running it, skipped", flush=True)
+                    continue
+                if keep_existing and job in finished_jobs(read_rows(json_path), args):
+                    release_run(claim, finished=True)  # another process finished it meanwhile
+                    continue
+                running[pool.submit(run_one, job, args)] = (job, claim)
+
+        start_runs()
+        while running:
+            finished, _ = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in finished:
+                job, claim = running.pop(future)
+                try:
+                    row = future.result()
+                except BaseException:
+                    release_run(claim, finished=False)
+                    raise
+                rows = append_row(json_path, row, keep_existing)  # a long study survives a crash
+                keep_existing = True  # a fresh study replaces the old file with its first row only
+                print(
+                    f"{row['algo']:9s} {row['task']:24s} N={row['N']:2d} seed={row['seed']}  "
+                    f"S={100 * row['success_rate']:5.1f}%  MEL={row['mean_episode_length']:5.1f}  "
+                    f"R={row['mean_team_return']:7.2f}  train {row['train_seconds']:7.1f}s",
+                    flush=True,
+                )
+                CheckpointFolder(checkpoint_folder(job, args)).remove()  # the run is in the table now
+                release_run(claim, finished=True)
+            start_runs()
     checkpoints = checkpoint_root(args)
     if checkpoints.is_dir() and not any(checkpoints.iterdir()):
         checkpoints.rmdir()

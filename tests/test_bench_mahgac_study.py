@@ -114,3 +114,45 @@ def test_a_cut_off_run_goes_on_from_its_last_checkpoint(bench, tmp_path, monkeyp
     model, _ = bench.build(*job[:3], args.n_envs, job[3], True, "cpu", "cpu", False)
     model, _, resumed_at = bench.learn_with_checkpoints(model, job, args)
     assert resumed_at == [] and model.num_timesteps == 288
+
+
+def test_a_claimed_run_is_held_until_released(bench, tmp_path):
+    import argparse
+
+    args = argparse.Namespace(out=tmp_path / "study")
+    job = ("maac", "cooperative_navigation", 3, 0)
+    claim = bench.claim_run(job, args)
+    assert claim is not None and bench.claim_run(job, args) is None  # held: no second claimant
+    assert bench.claim_run(("maac", "cooperative_navigation", 3, 1), args) is not None  # other runs are free
+    bench.release_run(claim, finished=False)
+    again = bench.claim_run(job, args)  # an unfinished run can be claimed again, on the same file
+    assert again is not None and Path(again.name).exists()
+    bench.release_run(again, finished=True)
+    assert not Path(again.name).exists()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="claims need fcntl")
+def test_processes_sharing_a_study_skip_the_runs_another_one_holds(bench, tmp_path):
+    """Two random-team runs; this test holds seed 0's claim as another process would, so the study
+    runs seed 1 only, and a second study (with ``--resume``) then runs seed 0 only."""
+    import argparse
+    import subprocess
+
+    out = tmp_path / "study"
+    command = [
+        sys.executable, str(SCRIPT), "--part", "scale", "--algos", "random", "--sizes", "3", "--seeds", "2",
+        "--quick", "--out", str(out), "--resume",
+    ]
+    args = argparse.Namespace(out=tmp_path / "study_quick")  # where --quick puts the study
+    held = bench.claim_run(("random", "cooperative_navigation", 3, 0), args)
+    first = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    assert "another process is running it, skipped" in first.stdout
+    rows = json.loads((tmp_path / "study_quick.json").read_text())
+    assert [row["seed"] for row in rows] == [1]
+    bench.release_run(held, finished=False)
+    second = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0, second.stderr
+    rows = json.loads((tmp_path / "study_quick.json").read_text())
+    assert sorted(row["seed"] for row in rows) == [0, 1]  # seed 1 kept, not run again
+    assert not (tmp_path / "study_quick_checkpoints").exists()  # every claim of a finished run is gone
