@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -48,6 +48,11 @@ def compact_dtype(space: spaces.Box) -> np.dtype:
     if np.issubdtype(space.dtype, np.integer) and space.low.min() >= -128 and space.high.max() <= 127:
         return np.dtype(np.int8)
     return space.dtype
+
+
+def map_store(store: np.ndarray | dict[str, np.ndarray], fn: Callable[[np.ndarray], np.ndarray]) -> Any:
+    """``fn`` applied to a store of the buffer: an array, or each array of a dict of them (observations)."""
+    return {key: fn(value) for key, value in store.items()} if isinstance(store, dict) else fn(store)
 
 
 class JointReplayBuffer(BaseBuffer):
@@ -206,11 +211,7 @@ class JointReplayBuffer(BaseBuffer):
         if not self.full:
             rows = self.pos
             for name in self._ROW_STORES:
-                store = state[name]
-                if isinstance(store, dict):
-                    state[name] = {key: value[:rows] for key, value in store.items()}
-                else:
-                    state[name] = store[:rows]
+                state[name] = map_store(state[name], lambda stored: stored[:rows])
             state["_stored_rows"] = rows
         return state
 
@@ -228,11 +229,7 @@ class JointReplayBuffer(BaseBuffer):
             return store
 
         for name in self._ROW_STORES:
-            stored = getattr(self, name)
-            if isinstance(stored, dict):
-                setattr(self, name, {key: regrow(value) for key, value in stored.items()})
-            else:
-                setattr(self, name, regrow(stored))
+            setattr(self, name, map_store(getattr(self, name), regrow))
 
     def reward_std(self) -> np.ndarray:
         """:return: ``(N,)`` standard deviation of the stored rewards per agent"""
