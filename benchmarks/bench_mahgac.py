@@ -708,8 +708,7 @@ def main() -> None:
     checkpoints = checkpoint_root(args)
     if checkpoints.is_dir() and not any(checkpoints.iterdir()):
         checkpoints.rmdir()
-    if json_path.exists():  # with the rows other processes of the study added meanwhile
-        rows = json.loads(json_path.read_text())
+    rows = read_rows(json_path)  # with the rows other processes of the study added meanwhile
     algos = column_labels(rows)
     write_text_atomically(md_path, markdown(rows, algos))
     plot(rows, algos, args.out.with_suffix(".png"))

@@ -116,6 +116,7 @@ def test_a_cut_off_run_goes_on_from_its_last_checkpoint(bench, tmp_path, monkeyp
     assert resumed_at == [] and model.num_timesteps == 288
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="claims need fcntl")
 def test_a_claimed_run_is_held_until_released(bench, tmp_path):
     import argparse
 
