@@ -21,19 +21,19 @@ from graphmarl_envs import (
 from graphmarl_envs.batched import BatchedMultiAgentEnv, BatchObs, BatchStep
 from graphmarl_envs.combat.batched import CombatBatch
 from graphmarl_envs.combat.maps import MAPS
-from graphmarl_envs.mpe.formation import make_linear_formation, make_polygon_formation
-from graphmarl_envs.mpe.navigation import make_cooperative_navigation
-from graphmarl_envs.mpe.pursuit import make_confronting_pursuit
+from graphmarl_envs.mpe.formation import LinearFormation, PolygonFormation
+from graphmarl_envs.mpe.navigation import CooperativeNavigation
+from graphmarl_envs.mpe.pursuit import ConfrontingPursuit
 from graphmarl_envs.registry import make_batched, register_batched
 
 __version__ = "0.1.0"
 
 
 MPE_TASKS = {
-    "cooperative_navigation": ("CooperativeNavigation", make_cooperative_navigation),
-    "linear_formation": ("LinearFormation", make_linear_formation),
-    "polygon_formation": ("PolygonFormation", make_polygon_formation),
-    "confronting_pursuit": ("ConfrontingPursuit", make_confronting_pursuit),
+    "cooperative_navigation": ("CooperativeNavigation", CooperativeNavigation),
+    "linear_formation": ("LinearFormation", LinearFormation),
+    "polygon_formation": ("PolygonFormation", PolygonFormation),
+    "confronting_pursuit": ("ConfrontingPursuit", ConfrontingPursuit),
 }
 
 

@@ -7,6 +7,7 @@ same factories (``batched_name_for_gym_id``).
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable
 
 from graphmarl_envs.batched import BatchedMultiAgentEnv
@@ -43,3 +44,22 @@ def make_batched(name: str, num_worlds: int = 1, **kwargs: Any) -> BatchedMultiA
         raise ValueError(f"unknown environment {name!r}; built-in names are {batched_names()}")
     factory, defaults = _FACTORIES[name]
     return factory(num_worlds=num_worlds, **{**defaults, **kwargs})
+
+
+def resolved_options(name: str, **kwargs: Any) -> dict[str, Any]:
+    """The options the simulator registered under ``name`` is built with from ``kwargs``: every argument
+    of its factory but ``num_worlds``, the registered and the factory's own defaults filled in. Two runs
+    whose options differ train on different envs even where their ``env_kwargs`` agree (a default may
+    have changed between them). A name that is not registered (a third-party env) gives ``kwargs``.
+
+    :raises TypeError: ``kwargs`` holds an argument the factory does not take
+    """
+    name = _GYM_IDS.get(name, name)
+    if name not in _FACTORIES:
+        return dict(kwargs)
+    factory, defaults = _FACTORIES[name]
+    bound = inspect.signature(factory).bind(**{**defaults, **kwargs})
+    bound.apply_defaults()
+    options = dict(bound.arguments)
+    options.pop("num_worlds", None)
+    return options

@@ -13,7 +13,7 @@ from graphmarl_envs.joint import (
     team_infos,
 )
 from gymnasium import spaces
-from graphmarl_envs.registry import register_batched
+from graphmarl_envs.registry import register_batched, resolved_options
 from stable_baselines3.common.env_checker import check_env
 
 from sb3_graphmarl.adapters import make_joint_vec_env
@@ -171,3 +171,13 @@ def test_joint_spaces_stack_extras_per_agent_and_refuse_core_keys():
         joint_spaces(obs, state, 7, {"alive": extra})
     with pytest.raises(TypeError, match="Box space per agent"):
         joint_spaces(obs, state, 7, {"entities": spaces.Discrete(3)})
+
+
+def test_resolved_options_fill_in_every_default_of_the_registered_factory():
+    combat = resolved_options("graphmarl/Combat-3s5z-v0", episode_limit=50)
+    assert combat["map_name"] == "3s5z" and combat["episode_limit"] == 50 and combat["spawn_shuffle"] is False
+    assert "num_worlds" not in combat
+    assert resolved_options("polygon_formation", N=3)["n_max"] == 15
+    assert resolved_options("someone/Else-v0", speed=2) == {"speed": 2}  # not ours: as given
+    with pytest.raises(TypeError, match="spawn_shufle"):
+        resolved_options("3m", spawn_shufle=True)

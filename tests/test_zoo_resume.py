@@ -4,12 +4,14 @@ benchmark taking a cut-off run on from its checkpoint."""
 from __future__ import annotations
 
 import csv
+import inspect
 import io
 import json
 
 import numpy as np
 import pytest
 import torch as th
+from graphmarl_envs.combat.batched import CombatBatch
 
 from sb3_graphmarl import QMIX
 from sb3_graphmarl.adapters import make_joint_vec_env
@@ -251,3 +253,29 @@ def test_the_benchmark_takes_a_cut_off_run_on_from_its_checkpoint(tmp_path, monk
     assert row["run_folder"] == cut_row["run_folder"]
     (status,) = suite_status(suite, logs, train_args)
     assert status["state"] == "finished" and status["mean_return"] == row["mean_return"] and status["checkpoint"] == ""
+
+
+def test_resume_refuses_a_checkpoint_whose_command_now_resolves_to_another_setup(tmp_path, monkeypatch):
+    """The same command after an env default or a hyperparameter file changed would train another run under
+    the first one's record: refused, each difference named; unchanged, it resumes."""
+    config = tmp_path / "qmix.yml"
+    entry = f"{ENV}:\n  policy: GraphPolicy\n  n_timesteps: 600\n  batch_size: 2\n  n_envs: 1\n"
+    config.write_text(entry)
+    command = [*RUN[:-3], "-conf", str(config), "-f", str(tmp_path / "logs"), "--checkpoint-every", "200"]
+    train_until_cut(monkeypatch, command, 250)
+    progress = json.loads((tmp_path / "logs" / "qmix" / "graphmarl-Combat-3m-v0_1" / "resume" / "progress.json").read_text())
+    assert progress["setup"]["env"]["spawn_shuffle"] == "False" and progress["setup"]["hyperparams"]["batch_size"] == "2"
+
+    with monkeypatch.context() as patch:  # a new default of the env
+        init = CombatBatch.__init__
+        names = list(inspect.signature(init).parameters)[-len(init.__defaults__) :]
+        defaults = [True if name == "spawn_shuffle" else value for name, value in zip(names, init.__defaults__)]
+        patch.setattr(init, "__defaults__", tuple(defaults))
+        with pytest.raises(ValueError, match=r"set up otherwise[\s\S]*env spawn_shuffle: False -> True"):
+            train_command([*command, "--resume"])
+    config.write_text(entry + "  gamma: 0.9\n")  # a new value in the file
+    with pytest.raises(ValueError, match=r"\n  hyperparams gamma: \(not set\) -> 0.9\n"):
+        train_command([*command, "--resume"])
+    config.write_text(entry)
+    train_command([*command, "--resume"])
+    assert np.load(tmp_path / "logs" / "qmix" / "graphmarl-Combat-3m-v0_1" / "evaluations.npz")["timesteps"][-1] == 600

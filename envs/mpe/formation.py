@@ -12,7 +12,6 @@ centre (a local optimum of the shared reward, since no agent can take a place al
 
 from __future__ import annotations
 
-from typing import Any
 
 import numba
 import numpy as np
@@ -265,15 +264,3 @@ class PolygonFormation(FormationEnv):
 
     def target_positions(self) -> np.ndarray:
         return polygon_targets(self.pos, self.n_agents, self.radius)
-
-
-def make_linear_formation(num_worlds: int = 1, **kwargs: Any) -> LinearFormation:
-    """Batched factory registered as ``"linear_formation"``."""
-    return LinearFormation(num_worlds=num_worlds, **kwargs)
-
-
-def make_polygon_formation(num_worlds: int = 1, **kwargs: Any) -> PolygonFormation:
-    """Batched factory registered as ``"polygon_formation"``."""
-    return PolygonFormation(num_worlds=num_worlds, **kwargs)
-
-

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
 
 import numba
 import numpy as np
@@ -173,10 +172,3 @@ class CooperativeNavigation(MPEBatchedEnv):
 
     def _extra_info_keys(self) -> tuple[str, ...]:
         return ("covered_landmarks", "collisions")
-
-
-def make_cooperative_navigation(num_worlds: int = 1, **kwargs: Any) -> CooperativeNavigation:
-    """Batched factory registered as ``"cooperative_navigation"``."""
-    return CooperativeNavigation(num_worlds=num_worlds, **kwargs)
-
-

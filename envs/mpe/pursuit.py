@@ -272,10 +272,3 @@ class ConfrontingPursuit(MPEBatchedEnv):
 
     def _extra_info_keys(self) -> tuple[str, ...]:
         return ("prey_caught",)
-
-
-def make_confronting_pursuit(num_worlds: int = 1, **kwargs: Any) -> ConfrontingPursuit:
-    """Batched factory registered as ``"confronting_pursuit"``."""
-    return ConfrontingPursuit(num_worlds=num_worlds, **kwargs)
-
-

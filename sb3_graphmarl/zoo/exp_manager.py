@@ -44,6 +44,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from graphmarl_envs.registry import resolved_options
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -66,7 +67,7 @@ from sb3_graphmarl.zoo.registration import (
     hyperparams_file,
     merge_policy_kwargs,
 )
-from sb3_graphmarl.zoo.sittings import RunSittings, resumed_seed, run_checkpoints
+from sb3_graphmarl.zoo.sittings import RunSittings, resumed_seed, run_checkpoints, run_setup
 
 if TYPE_CHECKING:
     import optuna
@@ -207,11 +208,22 @@ class GraphMARLExperimentManager(ExperimentManager):
         """RL Zoo's preprocessing, with ``layout_kwargs`` taken out for :meth:`create_envs`, and the entry's
         ``env_kwargs`` also for the evaluation env unless ``--eval-env-kwargs`` are given (RL Zoo gives them
         to the training env only)."""
+        self._check_run_setup(hyperparams)
         self.layout_kwargs = dict(hyperparams.pop("layout_kwargs", None) or {})
         processed = super()._preprocess_hyperparams(hyperparams)
         if self._eval_env_kwargs_args is None:
             self.eval_env_kwargs = self.env_kwargs
         return processed
+
+    def _check_run_setup(self, hyperparams: dict[str, Any]) -> None:
+        """Hand the run's setup (these hyperparameters, the env's options with their defaults) to the
+        sittings, which refuse a checkpoint set up otherwise (``-n``, where given, replaces the entry's
+        ``n_timesteps``, so that one is not part of it)."""
+        resolved = dict(hyperparams)
+        if self.n_timesteps > 0:
+            resolved.pop("n_timesteps", None)
+        env_options = resolved_options(self.env_name.gym_id, **self.env_kwargs)
+        self.sittings.check_setup(run_setup(resolved, env_options))
 
     def load_trial(
         self, storage: str, study_name: str, trial_id: int | None = None, convert: bool = True

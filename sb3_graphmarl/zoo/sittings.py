@@ -8,9 +8,15 @@ the algorithm and env on from its checkpoint, if the checkpoint was made by the 
 (:func:`run_identity`, compared with :func:`same_run`). :class:`RunSittings` keeps what goes on across
 sittings (the team steps resumed at, training and wall seconds) and writes it in ``progress.json``:
 
-``run_identity``, ``checkpoint_every``, ``timesteps`` (team steps), ``training_seconds``,
-``wall_seconds``, ``resumed_at``, ``evaluation`` (the evaluation record so far) and ``monitor_bytes``
-(where the monitor file stood), beside the ``checkpoint`` key the checkpoint folder adds.
+``run_identity``, ``setup`` (what the command resolved to: :func:`run_setup`), ``checkpoint_every``,
+``timesteps`` (team steps), ``training_seconds``, ``wall_seconds``, ``resumed_at``, ``evaluation`` (the
+evaluation record so far) and ``monitor_bytes`` (where the monitor file stood), beside the ``checkpoint``
+key the checkpoint folder adds.
+
+The same command can resolve to another run after the code or a hyperparameter file changed (a default of
+the env, a preset's value, an entry of ``zoo/<algo>.yml``): the resumed sitting would then train on with
+settings of its own while its record shows one run. So a sitting also compares the setup, and refuses a
+checkpoint whose setup differs, naming each difference.
 """
 
 from __future__ import annotations
@@ -115,6 +121,32 @@ def same_run(identity: str, other: str) -> bool:
     return canonical_arguments(shlex.split(identity)) == canonical_arguments(shlex.split(other))
 
 
+#: Memory addresses in a ``repr`` (functions, objects): they differ from process to process.
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def run_setup(hyperparams: dict[str, Any], env_options: dict[str, Any]) -> dict[str, dict[str, str]]:
+    """What a run's command resolved to, as a checkpoint keeps it: the hyperparameters given to the
+    algorithm (its zoo entry, ``-params`` and its profile expanded) and the env's options (its
+    constructor's arguments, defaults filled in), each value as its ``repr``."""
+
+    def shown(values: dict[str, Any]) -> dict[str, str]:
+        return {str(key): _ADDRESS.sub("", repr(value)) for key, value in sorted(values.items())}
+
+    return {"hyperparams": shown(hyperparams), "env": shown(env_options)}
+
+
+def setup_differences(before: dict[str, dict[str, str]], now: dict[str, dict[str, str]]) -> list[str]:
+    """Each setting on which two :func:`run_setup` records differ, as ``part key: before -> now``."""
+    lines = []
+    for part in sorted(set(before) | set(now)):
+        old, new = before.get(part, {}), now.get(part, {})
+        for key in sorted(set(old) | set(new)):
+            if old.get(key) != new.get(key):
+                lines.append(f"{part} {key}: {old.get(key, '(not set)')} -> {new.get(key, '(not set)')}")
+    return lines
+
+
 def resumed_seed(seed: int | None, step: int) -> int | None:
     """The seed of a sitting that resumes a run of ``seed`` at ``step``: new random streams (not the first
     sitting's again), and the same ones each time that checkpoint is resumed."""
@@ -135,6 +167,8 @@ class RunSittings:
     def __init__(self, run_identity: str = "", checkpoint_every: int = 0) -> None:
         self.run_identity = run_identity
         self.checkpoint_every = checkpoint_every
+        #: What the command resolved to (:func:`run_setup`), once known (:meth:`check_setup`)
+        self.setup: dict[str, dict[str, str]] | None = None
         #: The checkpoint this sitting resumes from (None: a new run)
         self.resumed_from: Checkpoint | None = None
         #: Team steps at which this run was resumed, over all its sittings
@@ -169,6 +203,23 @@ class RunSittings:
             self.checkpoint_every = checkpoint.progress.get("checkpoint_every", 0)
         return folder
 
+    def check_setup(self, setup: dict[str, dict[str, str]]) -> None:
+        """Keep what this sitting's command resolved to, for its checkpoints; a resumed sitting also
+        compares it with the checkpoint's (checkpoints made before setups were kept are not compared).
+
+        :raises ValueError: the checkpoint's run was set up otherwise, with each difference
+        """
+        self.setup = setup
+        before = self.resumed_from.progress.get("setup") if self.resumed_from is not None else None
+        differences = setup_differences(before, setup) if before is not None else []
+        if differences:
+            raise ValueError(
+                f"--resume: the checkpoint in {self.resumed_from.folder} was made by the same command set up "
+                "otherwise (the code or a hyperparameter file changed since), so this sitting would train "
+                "another run:\n  " + "\n  ".join(differences) + "\ngo back to the code and files the run was made with, "
+                "or move the run folder away to start anew"
+            )
+
     def start_training(self) -> None:
         """Start the training clock of this sitting (going on from the checkpoint's seconds)."""
         self._training_start = time.perf_counter()
@@ -190,6 +241,7 @@ class RunSittings:
         """
         return {
             "run_identity": self.run_identity,
+            "setup": self.setup,
             "checkpoint_every": self.checkpoint_every,
             "timesteps": timesteps,
             "training_seconds": self.training_seconds + time.perf_counter() - self._training_start,
