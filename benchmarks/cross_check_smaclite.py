@@ -22,7 +22,7 @@ SMAClite is not a dependency of the package; install it beside it first::
 Usage::
 
     python benchmarks/cross_check_smaclite.py --maps 2s3z 3s5z 8m --episodes 100 --out results.md
-    python benchmarks/cross_check_smaclite.py --simulators ours ours-fixed --episodes 200   # no SMAClite
+    python benchmarks/cross_check_smaclite.py --simulators ours ours-shuffled --episodes 200   # no SMAClite
 """
 
 from __future__ import annotations
@@ -122,11 +122,11 @@ POLICIES: dict[str, Callable[[np.random.Generator], object]] = {
 
 
 def play_ours(
-    map_name: str, policy: str, episodes: int, seed: int, spawn_shuffle: bool = True
+    map_name: str, policy: str, episodes: int, seed: int, spawn_shuffle: bool = False
 ) -> list[tuple[bool, int, float]]:
     """``(won, length, return)`` of each episode on our simulator (one world, SMAC's limit).
 
-    :param spawn_shuffle: the env's option (False: every battle starts in the map's fixed formation)
+    :param spawn_shuffle: the env's option (True: each battle shuffles the units over the spawn grid)
     """
     env = CombatBatch(map_name, num_worlds=1, spawn_shuffle=spawn_shuffle)
     na = env.n_allies
@@ -209,7 +209,7 @@ def wilson(wins: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 SIMULATORS: dict[str, Callable[[str, str, int, int], list[tuple[bool, int, float]]]] = {
     "ours": play_ours,
-    "ours-fixed": lambda map_name, policy, episodes, seed: play_ours(map_name, policy, episodes, seed, False),
+    "ours-shuffled": lambda map_name, policy, episodes, seed: play_ours(map_name, policy, episodes, seed, True),
     "smaclite": play_smaclite,
 }
 
@@ -222,7 +222,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--simulators", nargs="+", default=list(SIMULATORS), choices=list(SIMULATORS),
-        help="ours, ours-fixed (spawn_shuffle=False: SMAC's and SMAClite's fixed formation), smaclite",
+        help="ours (the fixed formation of SMAC and SMAClite), ours-shuffled (spawn_shuffle=True), smaclite",
     )
     parser.add_argument("--out", type=Path, help="also write the table (Markdown) here")
     args = parser.parse_args()

@@ -213,17 +213,17 @@ def test_enemies_attack_move_to_the_spawn_unless_they_pursue(pursuit):
 
 
 
-def test_spawn_formation_is_fixed_without_the_shuffle():
-    """Without the shuffle every battle starts in the same formation (up to the team's shift)."""
+def test_spawn_formation_is_fixed_unless_shuffled():
+    """By default, as in SMAC, every battle starts in the same formation (up to the team's shift)."""
     formations = {}
     for shuffle in (False, True):
-        env = CombatBatch("3s5z", num_worlds=6, spawn_shuffle=shuffle)
+        env = CombatBatch("3s5z", num_worlds=6, **({"spawn_shuffle": True} if shuffle else {}))
         env.reset(seed=list(range(6)))
         teams = (env.pos[:, :8], env.pos[:, 8:])  # each team's own shift cancels out
         formations[shuffle] = np.concatenate([team - team.mean(axis=1, keepdims=True) for team in teams], axis=1)
     np.testing.assert_allclose(formations[False], formations[False][:1].repeat(6, axis=0), atol=1e-9)
     assert not np.allclose(formations[True], formations[True][:1].repeat(6, axis=0))
-    env = CombatBatch("3s5z", spawn_shuffle=False)
+    env = CombatBatch("3s5z")
     env.reset(seed=0)
     stalkers, zealots = env.pos[0, :3], env.pos[0, 3:8]  # the map's unit order fills the grid row by row
     assert stalkers[:, 1].max() < zealots[:, 1].min()

@@ -22,7 +22,7 @@ from sb3_graphmarl.zoo.benchmark import SUITES, Suite, run_suite, suite_status
 
 ENV = "graphmarl/Combat-3m-v0"
 REPO = Path(__file__).resolve().parents[1]
-RECORDED_CALIBRATION = REPO / "benchmarks" / "results" / "smac_calibration" / "runs"
+RECORDED_CALIBRATION = REPO / "benchmarks" / "results" / "smac_calibration" / "runs_shuffled"
 #: A few hundred steps, updates from the second episode on, one evaluation at the end.
 TINY_TRAIN = "--eval-episodes 2 --n-eval-envs 2 -params batch_size:2 n_envs:1"
 
@@ -203,13 +203,17 @@ def test_a_terminated_benchmark_starts_none_of_its_queued_runs_and_its_cell_is_q
 
 def test_runs_recorded_before_the_study_are_taken_and_cut_off_runs_resumed(tmp_path, monkeypatch):
     """The calibration as it was left: 2s3z seed 0 finished and recorded (``--record``), 8m cut off after a
-    checkpoint. A grid started with the same command takes the first from its row and resumes the second."""
+    checkpoint. A grid started with the same command takes the first from its row and resumes the second;
+    the suite as it is now pins the starting formation, so it takes neither (another env, another command)."""
     logs = tmp_path / "logs" / "smac_calibration"
     shutil.copytree(RECORDED_CALIBRATION, logs)
     recorded = json.loads(next(logs.rglob("benchmark_row.json")).read_text())
     monkeypatch.chdir(tmp_path)
-    suite = benchmark.replace(SUITES["smac_calibration"], envs=benchmark._combat("2s3z", "8m"), seeds=(0,))
+    now = benchmark.replace(SUITES["smac_calibration"], envs=benchmark._combat("2s3z", "8m"), seeds=(0,))
     train_args = ["--num-threads", "1"]  # what --jobs 2 sets on two cores
+    with pytest.warns(UserWarning, match="finished with another command"):
+        assert suite_status(now, "logs/smac_calibration", train_args)[0]["state"] == "not started"
+    suite = benchmark.replace(now, train_args=("--eval-freq", "20000"))  # the suite the records ran
     cells = benchmark.grid_cells(suite, "logs/smac_calibration", train_args)
     cut = logs / "seed_0" / "qmix" / "graphmarl-Combat-8m-v0_1" / "resume"
     (cut / "step_100000").mkdir(parents=True)

@@ -59,11 +59,12 @@ class CombatBatch(BatchedMultiAgentEnv):
         sample without masks.
     :param graph_obs: also emit the entity-graph view of the observation in ``BatchObs.extras`` (spaces
         in ``extra_spaces``; see :meth:`entity_graph`), for models that attend over units
-    :param spawn_shuffle: each episode places a team's units on its spawn grid in a random order (True),
-        or always in the map's unit order, stalkers before zealots (False). SMAC's map creates the units
+    :param spawn_shuffle: each episode places a team's units on its spawn grid in the map's unit order,
+        stalkers before zealots (False, default), or in a random order (True). SMAC's map creates the units
         with SC2's own packing around the spawn point, the same formation every episode, and SMAClite
         fills its grid in unit order; on maps with two unit types the shuffle changes which units stand in
-        front from one battle to the next.
+        front from one battle to the next, which makes 2s3z and 3s5z much harder to learn (QMIX on 3s5z:
+        ``benchmarks/results/smac_calibration/README.md``).
     :param enemy_pursuit: an enemy without a target attack-moves towards the nearest live agent rather
         than to the learning team's spawn. Not SMAC's scripted behaviour (one attack-move to the spawn, then
         SC2's auto-acquire), whose survivors can wait out a battle beyond the enemies' scan range: a
@@ -83,7 +84,7 @@ class CombatBatch(BatchedMultiAgentEnv):
         invalid_actions: str = "raise",
         graph_obs: bool = False,
         enemy_pursuit: bool = False,
-        spawn_shuffle: bool = True,
+        spawn_shuffle: bool = False,
     ) -> None:
         if invalid_actions not in ("raise", "ignore"):
             raise ValueError(f"invalid_actions must be 'raise' or 'ignore', got {invalid_actions!r}")
@@ -298,7 +299,7 @@ class CombatBatch(BatchedMultiAgentEnv):
 
     def step(self, actions: np.ndarray) -> BatchStep:
         actions, invalid = self._validate_actions(actions)
-        B, U = self.num_worlds, len(self.unit_types)
+        U = len(self.unit_types)
         noise = np.stack([rng.random((engine.N_NOISE, engine.TICKS_PER_STEP, U)) for rng in self._rngs])
         update_order = np.argsort(noise[:, 0], axis=-1)
         jitter = np.ascontiguousarray(noise[:, 1])

@@ -240,8 +240,9 @@ def _g2acg_variant(name: str, heads: int, n_layers: int) -> Setting:
     return Setting(name, (("g2acg", ("-params", f"policy_kwargs:dict(coordination_kwargs=dict({options}))")),))
 
 
-#: The test protocol of the combat suites: 32 greedy battles every 20k steps.
-COMBAT_TEST = ("--eval-freq", "20000")
+#: The protocol of the combat suites: 32 greedy battles every 20k steps, the starting formation pinned
+#: (fixed, as in SMAC) so that a change of the env's default cannot change what a resumed run trains.
+COMBAT_TEST = ("--eval-freq", "20000", "--env-kwargs", "spawn_shuffle:False")
 
 #: The test protocol of the MPE suites: 100 greedy episodes over 10 worlds every 20k team steps.
 MPE_TEST = ("--eval-freq", "20000", "--eval-episodes", "100", "--n-eval-envs", "10")
