@@ -2,8 +2,9 @@
 
 Measures, on the chosen device:
 
-* the time of one update (``train(gradient_steps=1, batch_size=32)``) of QMIX, DICG, GACG and G2ACG
-  on 3s5z, after filling the replay with random-policy episodes (median of 5 calls);
+* the time of one update (``train(gradient_steps=1, batch_size=32)``; ``--batch-size 128`` is the
+  calibrated profile's) of QMIX, DICG, GACG and G2ACG on 3s5z, after filling the replay with
+  random-policy episodes (median of 5 calls);
 * end-to-end training throughput (env steps per second, updates included) with 8 worlds, for the
   ``--throughput`` pairs of algorithm and map (default: QMIX on 8m, QMIX and G2ACG on 3s5z and 8m_vs_9m;
   median of 5 consecutive parts of one run each);
@@ -39,19 +40,19 @@ DEFAULT_THROUGHPUT = (
 
 
 def update_times(
-    cls: type[ValueDecomposition], map_name: str, fill_steps: int, repeats: int, device: str
+    cls: type[ValueDecomposition], map_name: str, fill_steps: int, repeats: int, device: str, batch_size: int = 32
 ) -> dict:
-    """Fill the replay without updates, then time single updates of 32 episodes."""
+    """Fill the replay without updates, then time single updates of ``batch_size`` episodes."""
     env = make_joint_vec_env(map_name, n_envs=4, seed=0)
-    model = cls("GraphPolicy", env, seed=0, batch_size=32, learning_starts=10**9, device=device)
+    model = cls("GraphPolicy", env, seed=0, batch_size=batch_size, learning_starts=10**9, device=device)
     start = time.perf_counter()
     model.learn(total_timesteps=fill_steps)
     fill_seconds = time.perf_counter() - start
-    model.train(gradient_steps=1, batch_size=32)  # warm-up (allocations, lazy initialisation)
+    model.train(gradient_steps=1, batch_size=batch_size)  # warm-up (allocations, lazy initialisation)
     times, cpu_times = [], []
     for _ in range(repeats):
         start, cpu_start = time.perf_counter(), time.process_time()
-        model.train(gradient_steps=1, batch_size=32)
+        model.train(gradient_steps=1, batch_size=batch_size)
         if device.startswith("cuda"):
             th.cuda.synchronize()
         times.append(time.perf_counter() - start)
@@ -136,19 +137,21 @@ def main() -> None:
         metavar="ALGO:MAP",
         help="algorithm:map pairs of the end-to-end training measurement with 8 worlds (none: skip it)",
     )
+    parser.add_argument("--batch-size", type=int, default=32, help="episodes per update of the update-time measurement")
     parser.add_argument("--json", default=None, help="write the results to this file")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
-    fill_steps, repeats, train_steps = (40 * 150, 3, 6_000) if args.quick else (40 * 150, 5, 40_000)
+    repeats, train_steps = (3, 6_000) if args.quick else (5, 40_000)
+    fill_steps = 150 * max(40, args.batch_size)  # enough random-policy episodes (about 60 steps each) for a batch
     results: dict = {"device": args.device, "threads": th.get_num_threads(), "updates_3s5z": {}}
     for name in args.algorithms:
         results["updates_3s5z"][name] = update_times(
-            ALGORITHMS[name], "3s5z", fill_steps, repeats, args.device
+            ALGORITHMS[name], "3s5z", fill_steps, repeats, args.device, args.batch_size
         )
         row = results["updates_3s5z"][name]
         print(
-            f"{name:6s} 3s5z update (batch 32, longest episode {row['longest_episode']}): "
+            f"{name:6s} 3s5z update (batch {args.batch_size}, longest episode {row['longest_episode']}): "
             f"median {row['update_median_s'] * 1e3:.0f} ms wall, "
             f"{row['update_cpu_median_s'] * 1e3:.0f} ms CPU; "
             f"{row['bytes_per_episode'] / 1e3:.0f} kB/episode "

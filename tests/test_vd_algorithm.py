@@ -22,7 +22,7 @@ from sb3_graphmarl.vd.algorithm import (
     one_step_targets,
     td_lambda_targets,
 )
-from sb3_graphmarl.vd.policies import GraphPolicy
+from sb3_graphmarl.vd.policies import GraphPolicy, length_spans
 from sb3_graphmarl.vd.presets import preset
 
 SMALL = dict(batch_size=4, learning_starts=0, buffer_size=50, policy_kwargs=dict(hidden_dim=16))
@@ -128,18 +128,45 @@ def test_batch_masks_stop_at_the_episode_end_and_padding_does_not_change_the_los
     assert th.allclose(loss, noisy_loss)
 
 
-def test_skipping_the_padding_in_the_target_unroll_keeps_the_valid_q_values() -> None:
+def test_skipping_the_padding_keeps_the_valid_q_values_and_their_gradients() -> None:
+    """The unroll over spans of the longest episodes equals the padded unroll on every valid step, forward
+    and backward; padded steps get ``q_head(0)``."""
     model = small_model(env=make_vec(n_envs=2, terminate_prob=0.4, episode_limit=6))
     model.learn(150)
     batch = model.replay_buffer.sample(8)
     start = th.full_like(batch.actions[:, :1], -1)
     last_actions = th.cat([start, batch.actions], dim=1)
     n_observations = batch.filled.sum(1).long() + 1
-    with th.no_grad():
-        padded, _ = model.q_net_target(batch.obs, last_actions, batch.alive)
-        packed, _ = model.q_net_target(batch.obs, last_actions, batch.alive, lengths=n_observations)
+    assert len(set(n_observations.tolist())) > 2  # several spans
     valid = th.arange(batch.obs.shape[1])[None] < n_observations[:, None]
-    assert th.allclose(padded[valid], packed[valid], atol=1e-6)
+    net = model.q_net
+    results = []
+    for lengths in (None, n_observations):
+        net.zero_grad()
+        q_values, _ = net(batch.obs, last_actions, batch.alive, lengths=lengths)
+        (q_values[valid] ** 2).sum().backward()
+        results.append((q_values.detach(), [parameter.grad.clone() for parameter in net.parameters()]))
+    (padded, padded_grads), (spans, span_grads) = results
+    assert th.allclose(padded[valid], spans[valid], atol=1e-6)
+    for padded_grad, span_grad in zip(padded_grads, span_grads):
+        assert th.allclose(padded_grad, span_grad, rtol=1e-4, atol=1e-6)
+    with th.no_grad():
+        assert th.allclose(spans[~valid], net.q_head(th.zeros(net.hidden_dim)).expand_as(spans[~valid]))
+
+
+def test_length_spans_cover_each_valid_step_once_over_the_episodes_still_going():
+    lengths = [9, 9, 7, 5, 5, 5, 2, 1]
+    for n_spans in (1, 2, 3, 8, 20):
+        spans = length_spans(lengths, horizon=10, n_spans=n_spans)
+        assert len(spans) <= n_spans and spans[0][0] == 0 and spans[-1][1] == 9
+        assert all(stop == next_start for (_, stop, _), (next_start, _, _) in zip(spans, spans[1:]))
+        assert all(n_live == sum(length > start for length in lengths) for start, _, n_live in spans)
+    assert length_spans(lengths, horizon=10, n_spans=1) == [(0, 9, 8)]
+    assert length_spans(lengths, horizon=10, n_spans=4) == [(0, 2, 8), (2, 5, 6), (5, 7, 3), (7, 9, 2)]
+    with pytest.raises(ValueError, match="sorted longest first"):
+        length_spans([1, 3], horizon=5)
+    with pytest.raises(ValueError, match="at most|horizon"):
+        length_spans([6, 1], horizon=5)
 
 
 @pytest.mark.parametrize("learning_starts", [0, 10**6])

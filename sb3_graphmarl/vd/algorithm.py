@@ -3,7 +3,7 @@
 One training step, top to bottom (:meth:`ValueDecomposition.train`):
 
 1. sample B whole episodes from the episode replay, padded to the longest (``filled`` masks the rest);
-2. unroll the online agents over every step from a zero GRU state; gather the chosen actions' Q-values
+2. unroll the online agents over every valid step from a zero GRU state; gather the chosen actions' Q-values
    and mix them with the state into ``Q_tot(s_t, a_t)``;
 3. unroll the target agents; pick the next actions (double-Q: the online argmax among the available
    actions, otherwise the target's masked max) and mix them with the target mixer;
@@ -426,12 +426,12 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
         """The training loss of one episode batch and its diagnostics."""
         start = th.full_like(batch.actions[:, :1], -1)
         last_actions = th.cat([start, batch.actions], dim=1)
-        q_values, coordination = self.q_net(batch.obs, last_actions, batch.alive)
+        # Observations per episode: its transitions plus the last observation.
+        n_observations = batch.filled.sum(1).long() + 1
+        q_values, coordination = self.q_net(batch.obs, last_actions, batch.alive, lengths=n_observations)
         chosen = q_values[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
         q_total = self.mixer(chosen, batch.state[:, :-1]).squeeze(-1)
         with th.no_grad():
-            # Observations per episode: its transitions plus the last observation.
-            n_observations = batch.filled.sum(1).long() + 1
             target_q_values, _ = self.q_net_target(
                 batch.obs, last_actions, batch.alive, lengths=n_observations
             )

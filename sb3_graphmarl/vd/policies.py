@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+from collections.abc import Sequence
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -102,6 +103,31 @@ def build_mixer(
     return mixer(n_agents, state_dim, **mixer_kwargs)
 
 
+def length_spans(lengths: Sequence[int], horizon: int, n_spans: int = 8) -> list[tuple[int, int, int]]:
+    """Spans of steps ``(start, stop, n_live)`` that cover every valid step of episodes of ``lengths``
+    (sorted longest first), each over its ``n_live`` longest episodes: those still going at ``start``.
+    The spans end at the lengths of every ``len(lengths) / n_spans``-th episode, so at most about a
+    ``1 / n_spans`` share of the episodes runs past its end in a span.
+
+    :param lengths: valid steps of each episode, in non-increasing order
+    :param horizon: the padded length (at least the longest episode)
+    :param n_spans: the most spans
+    """
+    if any(a < b for a, b in zip(lengths, lengths[1:])):
+        raise ValueError(f"lengths must be sorted longest first, got {list(lengths)}")
+    if not lengths or lengths[0] > horizon or lengths[-1] < 0:
+        raise ValueError(f"lengths {list(lengths)} must be non-empty and in [0, horizon {horizon}]")
+    n_episodes = len(lengths)
+    ascending = lengths[::-1]
+    stops = sorted({ascending[min(n_episodes - 1, -(-k * n_episodes // n_spans) - 1)] for k in range(1, n_spans + 1)})
+    spans, start = [], 0
+    for stop in stops:
+        if stop > start:
+            spans.append((start, stop, sum(1 for length in lengths if length > start)))
+            start = stop
+    return spans
+
+
 class GraphQNetwork(nn.Module):
     """Coordination module plus the shared recurrent agent network.
 
@@ -170,23 +196,37 @@ class GraphQNetwork(nn.Module):
     def _recurrent_q(self, inputs: th.Tensor, lengths: th.Tensor | None) -> th.Tensor:
         """Run the agent network over ``(B, T, N, ·)`` inputs from a zero state; return ``(B, T, N, A)`` Q.
 
-        With ``lengths`` (``(B,)`` valid steps per episode) the GRU skips the padding: faster without
-        gradients (on CPU, packing slows the backward pass down). Padded steps then get ``q_head(0)``.
+        With ``lengths`` (``(B,)`` valid steps per episode) the network skips most of the padding, which
+        in a batch of episodes of mixed lengths is most of the work: the episodes, longest first, are run
+        in a few spans of steps (:func:`length_spans`), each over the episodes still going at its first
+        step, the GRU state carried from span to span. The valid steps get the Q-values of the padded run
+        (up to float order); padded steps get ``q_head(0)``. Unlike packing (one sequence batch per step),
+        each span is one dense GRU call, whose backward pass is fast on the CPU too.
         """
+        batch, horizon, n_agents, _ = inputs.shape
+        if lengths is None:
+            return self._agent_network(inputs, None)[0]
+        order = th.argsort(lengths, descending=True, stable=True)
+        q_values = self.q_head(inputs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
+        hidden = None
+        for start, stop, n_live in length_spans(lengths[order].tolist(), horizon):
+            live = order[:n_live]
+            if hidden is not None:
+                hidden = hidden[:, : n_live * n_agents]
+            span_q, hidden = self._agent_network(inputs[live, start:stop], hidden)
+            q_values[live, start:stop] = span_q
+        return q_values
+
+    def _agent_network(self, inputs: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """``Linear -> ReLU -> GRU -> Linear`` over ``(B, T, N, ·)`` inputs from GRU state ``hidden``
+        (``(1, B * N, hidden_dim)``; None: zero); return ``(B, T, N, A)`` Q-values and the last state."""
         batch, horizon, n_agents, _ = inputs.shape
         features = F.relu(self.input_layer(inputs))
         # One GRU sequence per (episode, agent): parameters are shared across agents.
         features = features.transpose(1, 2).reshape(batch * n_agents, horizon, self.hidden_dim)
-        if lengths is None:
-            outputs, _ = self.rnn(features)
-        else:
-            packed = nn.utils.rnn.pack_padded_sequence(
-                features, lengths.repeat_interleave(n_agents).cpu(), batch_first=True, enforce_sorted=False
-            )
-            outputs, _ = nn.utils.rnn.pad_packed_sequence(
-                self.rnn(packed)[0], batch_first=True, total_length=horizon
-            )
-        return self.q_head(outputs).reshape(batch, n_agents, horizon, self.n_actions).transpose(1, 2)
+        outputs, hidden = self.rnn(features, hidden)
+        q_values = self.q_head(outputs).reshape(batch, n_agents, horizon, self.n_actions).transpose(1, 2)
+        return q_values, hidden
 
     def forward(
         self, obs: th.Tensor, last_actions: th.Tensor, alive: th.Tensor, lengths: th.Tensor | None = None
