@@ -207,14 +207,17 @@ class GraphQNetwork(nn.Module):
         if lengths is None:
             return self._agent_network(inputs, None)[0]
         order = th.argsort(lengths, descending=True, stable=True)
+        spans = length_spans(lengths[order].tolist(), horizon)
+        # One gather and one split of the inputs, so that where they carry gradients (messages) the
+        # backward pass writes each input once, not a full-size gradient per span.
+        pieces = inputs[order, : spans[-1][1]].split([stop - start for start, stop, _ in spans], dim=1)
         q_values = self.q_head(inputs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
         hidden = None
-        for start, stop, n_live in length_spans(lengths[order].tolist(), horizon):
-            live = order[:n_live]
+        for piece, (start, stop, n_live) in zip(pieces, spans):
             if hidden is not None:
                 hidden = hidden[:, : n_live * n_agents]
-            span_q, hidden = self._agent_network(inputs[live, start:stop], hidden)
-            q_values[live, start:stop] = span_q
+            span_q, hidden = self._agent_network(piece[:n_live], hidden)
+            q_values[order[:n_live], start:stop] = span_q
         return q_values
 
     def _agent_network(self, inputs: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
