@@ -210,7 +210,7 @@ class GraphQNetwork(nn.Module):
         spans = length_spans(lengths[order].tolist(), horizon)
         # One gather and one split of the inputs, so that where they carry gradients (messages) the
         # backward pass writes each input once, not a full-size gradient per span.
-        pieces = inputs[order, : spans[-1][1]].split([stop - start for start, stop, _ in spans], dim=1)
+        pieces = inputs[:, : spans[-1][1]].index_select(0, order).split([stop - start for start, stop, _ in spans], dim=1)
         q_values = self.q_head(inputs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
         hidden = None
         for piece, (start, stop, n_live) in zip(pieces, spans):
