@@ -139,19 +139,23 @@ def test_skipping_the_padding_keeps_the_valid_q_values_and_their_gradients() -> 
     n_observations = batch.filled.sum(1).long() + 1
     assert len(set(n_observations.tolist())) > 2  # several spans
     valid = th.arange(batch.obs.shape[1])[None] < n_observations[:, None]
+    assert (n_observations[:-1] >= n_observations[1:]).all()  # sampled longest first
     net = model.q_net
+    shuffle = th.tensor([3, 0, 6, 1, 7, 2, 5, 4])  # and in another order: gathered, then put back
     results = []
-    for lengths in (None, n_observations):
+    for lengths, order in ((None, th.arange(8)), (n_observations, th.arange(8)), (n_observations, shuffle)):
         net.zero_grad()
-        q_values, _ = net(batch.obs, last_actions, batch.alive, lengths=lengths)
-        (q_values[valid] ** 2).sum().backward()
+        q_values, _ = net(batch.obs[order], last_actions[order], batch.alive[order], lengths=lengths if lengths is None else lengths[order])
+        (q_values[valid[order]] ** 2).sum().backward()
+        q_values = q_values[th.argsort(order)]
         results.append((q_values.detach(), [parameter.grad.clone() for parameter in net.parameters()]))
-    (padded, padded_grads), (spans, span_grads) = results
-    assert th.allclose(padded[valid], spans[valid], atol=1e-6)
-    for padded_grad, span_grad in zip(padded_grads, span_grads):
-        assert th.allclose(padded_grad, span_grad, rtol=1e-4, atol=1e-6)
-    with th.no_grad():
-        assert th.allclose(spans[~valid], net.q_head(th.zeros(net.hidden_dim)).expand_as(spans[~valid]))
+    (padded, padded_grads), *span_results = results
+    for spans, span_grads in span_results:
+        assert th.allclose(padded[valid], spans[valid], atol=1e-6)
+        for padded_grad, span_grad in zip(padded_grads, span_grads):
+            assert th.allclose(padded_grad, span_grad, rtol=1e-4, atol=1e-6)
+        with th.no_grad():
+            assert th.allclose(spans[~valid], net.q_head(th.zeros(net.hidden_dim)).expand_as(spans[~valid]))
 
 
 def test_length_spans_cover_each_valid_step_once_over_the_episodes_still_going():

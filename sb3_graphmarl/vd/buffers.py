@@ -21,7 +21,8 @@ from sb3_graphmarl.common.finite import check_finite_batch
 
 
 class EpisodeBatch(NamedTuple):
-    """A batch of B episodes padded to the longest one (T transitions, T + 1 observations).
+    """A batch of B episodes padded to the longest one (T transitions, T + 1 observations). A sampled
+    batch holds its episodes longest first, so the recurrent unroll skips the padding without a gather.
 
     :param obs: ``(B, T + 1, N, obs_dim)`` float; row ``t`` is the observation before action ``t``,
         row ``T`` of an episode of length ``T`` is its last (terminal or truncated) observation
@@ -223,7 +224,7 @@ class EpisodeReplayBuffer(BaseBuffer):
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None
     ) -> EpisodeBatch:
-        """Draw ``batch_size`` distinct episodes uniformly and pad them to the longest.
+        """Draw ``batch_size`` distinct episodes uniformly and pad them to the longest, longest first.
 
         :param batch_size: number of episodes (at most the number stored)
         :param env: unused (observations are stored unnormalised)
@@ -235,7 +236,8 @@ class EpisodeReplayBuffer(BaseBuffer):
                 "finished episodes."
             )
         indices = np.random.choice(len(self.episodes), size=batch_size, replace=False)
-        return self._get_samples(indices)
+        lengths = np.array([self.episodes[i].length for i in indices])
+        return self._get_samples(indices[np.argsort(-lengths, kind="stable")])
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None

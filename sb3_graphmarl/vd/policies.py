@@ -197,9 +197,10 @@ class GraphQNetwork(nn.Module):
         """Run the agent network over ``(B, T, N, ·)`` inputs from a zero state; return ``(B, T, N, A)`` Q.
 
         With ``lengths`` (``(B,)`` valid steps per episode) the network skips most of the padding, which
-        in a batch of episodes of mixed lengths is most of the work: the episodes, longest first, are run
-        in a few spans of steps (:func:`length_spans`), each over the episodes still going at its first
-        step, the GRU state carried from span to span. The valid steps get the Q-values of the padded run
+        in a batch of episodes of mixed lengths is most of the work: the episodes, longest first (as the
+        replay samples them; else they are gathered in that order), are run in a few spans of steps
+        (:func:`length_spans`), each over the episodes still going at its first step, the GRU state
+        carried from span to span. The valid steps get the Q-values of the padded run
         (up to float order); padded steps get ``q_head(0)``. Unlike packing (one sequence batch per step),
         each span is one dense GRU call, whose backward pass is fast on the CPU too.
         """
@@ -207,18 +208,21 @@ class GraphQNetwork(nn.Module):
         if lengths is None:
             return self._agent_network(inputs, None)[0]
         order = th.argsort(lengths, descending=True, stable=True)
+        in_order = bool((order == th.arange(batch, device=order.device)).all())  # as the replay samples
         spans = length_spans(lengths[order].tolist(), horizon)
-        # One gather and one split of the inputs, so that where they carry gradients (messages) the
-        # backward pass writes each input once, not a full-size gradient per span.
-        pieces = inputs[:, : spans[-1][1]].index_select(0, order).split([stop - start for start, stop, _ in spans], dim=1)
+        if not in_order:
+            inputs = inputs.index_select(0, order)
+        # Spans as slices of one split, so that where the inputs carry gradients (messages) the backward
+        # pass writes each input once, not a full-size gradient per span.
+        pieces = inputs[:, : spans[-1][1]].split([stop - start for start, stop, _ in spans], dim=1)
         q_values = self.q_head(inputs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
         hidden = None
         for piece, (start, stop, n_live) in zip(pieces, spans):
             if hidden is not None:
                 hidden = hidden[:, : n_live * n_agents]
             span_q, hidden = self._agent_network(piece[:n_live], hidden)
-            q_values[order[:n_live], start:stop] = span_q
-        return q_values
+            q_values[:n_live, start:stop] = span_q
+        return q_values if in_order else q_values[th.argsort(order)]
 
     def _agent_network(self, inputs: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
         """``Linear -> ReLU -> GRU -> Linear`` over ``(B, T, N, ·)`` inputs from GRU state ``hidden``
