@@ -356,6 +356,26 @@ def test_group_divider_evaluates_its_linear_layer_on_the_previous_window(grad, s
         assert th.allclose(divider.last_step(obs), logits[:, -1:], atol=1e-5)
 
 
+@pytest.mark.parametrize("grad", [False, True])
+def test_group_divider_on_marked_steps_equals_the_whole_batch_where_a_full_window_is_marked(grad):
+    th.manual_seed(0)
+    divider = GroupDivider(obs_dim=3, window=4, n_groups=2, hidden_dim=5)
+    obs = th.randn(3, 9, 4, 3)  # the unmarked steps keep non-zero features (agent ids do)
+    lengths = th.tensor([9, 6, 2])
+    steps = th.arange(9)[None] < lengths[:, None]
+    with th.set_grad_enabled(grad):
+        packed = divider.on_steps(obs, steps)
+        whole = divider(obs)
+    assert packed.shape == (int(steps.sum()), 4, 2)
+    windowed = full_window(steps[..., None], 4)[steps]
+    assert windowed.sum() == 5 + 2  # episode 2 has no full window
+    assert th.allclose(packed[windowed], whole[steps][windowed], atol=1e-6)
+    # episode 1's step 5 reads steps 1-4 only: nothing of episode 0's or of episode 1's unmarked steps
+    row = int(steps[0].sum()) + 5
+    window = obs[1, 1:5].permute(1, 0, 2).reshape(4, 12)
+    assert th.allclose(packed[row], divider.out(th.relu(divider.hidden(window))), atol=1e-6)
+
+
 def test_group_distance_ratio_against_a_loop():
     th.manual_seed(0)
     x = th.randn(6, 4, dtype=th.float64)

@@ -14,6 +14,8 @@ by passing that concatenation (with ``obs_dim`` set accordingly).
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import torch as th
@@ -277,14 +279,23 @@ class GroupGraphModule(_CheckedModule):
         """Agent-pair weights ``mu`` ``(B, T, N, N)``, rows summing to one over alive agents."""
         return self.pair_predictor(embedding, pair_mask)
 
-    def divide_groups(self, obs: th.Tensor, alive: th.Tensor, last_step: bool = False) -> th.Tensor:
+    def divide_groups(
+        self, obs: th.Tensor, alive: th.Tensor, last_step: bool = False, steps: th.Tensor | None = None
+    ) -> th.Tensor:
         """One-hot group memberships ``(B, T, N, m)`` from the observation windows.
 
         :param last_step: only the final step's, ``(B, 1, N, m)``
+        :param steps: ``(B, T)`` bool: only the marked steps', packed as ``(S, N, m)``; exact at the steps
+            with a full window of marked steps, the only ones whose groups are used
+            (:meth:`GroupDivider.on_steps`)
         """
         obs = obs[..., : self.divider_input_dim]
-        divider = self.group_divider.last_step if last_step else self.group_divider
-        alive = alive[:, -1:] if last_step else alive
+        if last_step:
+            divider, alive = self.group_divider.last_step, alive[:, -1:]
+        elif steps is not None:
+            divider, alive = functools.partial(self.group_divider.on_steps, steps=steps), alive[steps]
+        else:
+            divider = self.group_divider
         if not self.train_group_divider:
             with th.no_grad():
                 return one_hot_groups(divider(obs)) * alive[..., None]
@@ -381,7 +392,7 @@ class GroupGraphModule(_CheckedModule):
         live_steps = alive.any(dim=-1)  # (B, T)
         live = alive[live_steps][:, None]  # (S, 1, N)
         embedding = self.feature_extractor(obs[live_steps])[:, None]
-        groups = self.divide_groups(obs, alive)[live_steps][:, None]
+        groups = self.divide_groups(obs, alive, steps=live_steps)[:, None]
         has_window = full_window(alive, self.window)[live_steps][:, None]
         graph = self.graph_from_groups(embedding, live, groups, has_window, steps=live_steps)
         live_messages, propagation_stats = self.propagate(embedding, graph, live)

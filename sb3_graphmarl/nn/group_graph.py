@@ -79,6 +79,35 @@ class GroupDivider(nn.Module):
         """:param obs: ``(B, T, N, d)`` :return: group logits ``(B, T, N, m)``"""
         return self.out(th.relu(self.window_features(obs)))
 
+    def on_steps(self, obs: th.Tensor, steps: th.Tensor) -> th.Tensor:
+        """The group logits of the steps ``steps`` marks, packed: ``forward(obs)[steps]`` at every marked
+        step whose window's steps are all marked (without a full window, a step's groups go unused, and
+        its window here sums the marked steps only). Without gradient the first layer is computed on the
+        marked steps alone, each window's sum gathered from their packed rows, so the padding of a batch
+        costs nothing.
+
+        :param obs: ``(B, T, N, d)``
+        :param steps: ``(B, T)`` bool
+        :return: ``(S, N, m)``, S the number of marked steps
+        """
+        if th.is_grad_enabled() and (self.hidden.weight.requires_grad or obs.requires_grad):
+            return self.forward(obs)[steps]
+        n_steps, n_agents, d = obs.shape[1], obs.shape[2], obs.shape[3]
+        hidden_dim = self.hidden.out_features
+        weight = self.hidden.weight.view(hidden_dim, self.window, d)
+        marked = obs[steps]  # (S, N, d)
+        row = (steps.flatten().cumsum(0) - 1).view(steps.shape).masked_fill(~steps, -1)  # packed row of a step
+        features = self.hidden.bias.expand(marked.shape[0], n_agents, hidden_dim).clone()
+        for k in range(self.window):  # step t takes o_{t-l+k} through weight block k
+            lag = self.window - k
+            if lag >= n_steps:
+                continue
+            previous = nn.functional.pad(row[:, : n_steps - lag], (lag, 0), value=-1)[steps]
+            has_previous = previous >= 0
+            projected = marked.index_select(0, previous[has_previous]) @ weight[:, k].T
+            features.index_add_(0, has_previous.nonzero().squeeze(1), projected)
+        return self.out(th.relu(features))
+
     def last_step(self, obs: th.Tensor) -> th.Tensor:
         """The group logits of the final step only: ``forward(obs)[:, -1:]`` at the cost of one step.
 
