@@ -241,6 +241,38 @@ def hand_one_step_targets(model: ValueDecomposition, batch) -> th.Tensor:
     return targets
 
 
+@pytest.mark.parametrize("td_loss_coef", [1.0, 0.5])
+def test_td_loss_and_its_gradient_equal_a_hand_computation_with_each_step_mixed_on_its_own(td_loss_coef) -> None:
+    """The loss mixes only the existing transitions: catches a state of the wrong step in the online
+    ``Q_tot`` (e.g. ``s_{t+1}``), an unmasked or wrongly normalised mean and a mixer that sees padding."""
+    model = small_model(
+        env=make_vec(n_envs=2, terminate_prob=0.3, episode_limit=5), gamma=0.9, learning_rate=1e-2,
+        target_update_interval=10**6, td_loss_coef=td_loss_coef,
+    )
+    model.learn(120)
+    batch = model.replay_buffer.sample(8)
+    assert batch.filled.sum(1).min() < batch.filled.shape[1], "need padding"
+    targets = hand_one_step_targets(model, batch)
+    start = th.full_like(batch.actions[:, :1], -1)
+    online, _ = model.q_net(batch.obs, th.cat([start, batch.actions], dim=1), batch.alive)
+    squared_errors = []
+    for b in range(len(batch.rewards)):
+        for t in range(int(batch.filled[b].sum())):
+            chosen = online[b, t].gather(-1, batch.actions[b, t].unsqueeze(-1)).squeeze(-1)
+            q_total = model.mixer(chosen, batch.state[b, t]).squeeze(-1)
+            squared_errors.append((q_total - targets[b, t]) ** 2)
+    expected = td_loss_coef * th.stack(squared_errors).mean()
+    model.policy.optimizer.zero_grad()
+    expected.backward()
+    expected_grads = [parameter.grad.clone() for parameter in model.policy.online_parameters()]
+    model.policy.optimizer.zero_grad()
+    loss, diagnostics = model.compute_loss(batch)
+    loss.backward()
+    assert diagnostics["td_loss"] == pytest.approx(expected.item(), rel=1e-5)
+    for expected_grad, parameter in zip(expected_grads, model.policy.online_parameters()):
+        assert th.allclose(parameter.grad, expected_grad, rtol=1e-4, atol=1e-7)
+
+
 @pytest.mark.parametrize("game", ["two_step", "truncated"])
 def test_loss_targets_bootstrap_from_the_next_state(game: str, monkeypatch) -> None:
     """Catches targets built from ``Q_tot'(s_t)`` instead of ``Q_tot'(s_{t+1})``."""

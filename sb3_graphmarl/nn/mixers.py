@@ -1,7 +1,8 @@
 """Value-decomposition mixers: combine the agents' chosen-action values into a team value.
 
 Both mixers map ``q_chosen (..., N)`` and ``state (..., S)`` to ``q_tot (..., 1)`` for any leading
-dimensions, typically ``(B, T)`` (all time steps of a batch of episodes at once). Both are
+dimensions, typically ``(B, T)`` or the ``(M,)`` existing transitions of a batch of episodes: a mixer
+is a function of one step, each leading index mixed on its own (the algorithm relies on it). Both are
 monotonic in every agent's value (``dQ_tot/dQ_i >= 0``), so the greedy joint action is the
 combination of the agents' greedy actions.
 """

@@ -4,7 +4,7 @@ One training step, top to bottom (:meth:`ValueDecomposition.train`):
 
 1. sample B whole episodes from the episode replay, padded to the longest (``filled`` masks the rest);
 2. unroll the online agents over every valid step from a zero GRU state; gather the chosen actions' Q-values
-   and mix them with the state into ``Q_tot(s_t, a_t)``;
+   and mix them with the state into ``Q_tot(s_t, a_t)`` (on the existing transitions only);
 3. unroll the target agents; pick the next actions (double-Q: the online argmax among the available
    actions, otherwise the target's masked max) and mix them with the target mixer;
 4. build 1-step or TD(lambda) targets (a termination does not bootstrap; a time-limit truncation does
@@ -20,6 +20,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
+from torch import nn
 from graphmarl_envs.checks import check_float
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -47,6 +48,23 @@ def episode_ends(filled: th.Tensor) -> th.Tensor:
     whose ``filled`` mask is 1 on the transitions that exist."""
     following = th.cat([filled[:, 1:], th.zeros_like(filled[:, :1])], dim=1)
     return filled * (1.0 - following)
+
+
+def mix_transitions(
+    mixer: nn.Module, agent_values: th.Tensor, state: th.Tensor, filled: th.Tensor
+) -> th.Tensor:
+    """Team values ``(B, T)`` of the transitions that exist (``filled``), zero on the padding.
+
+    A mixer is a function of one step, so only the existing transitions are mixed: in a batch of
+    episodes of mixed lengths the padding is much of the batch.
+
+    :param agent_values: ``(B, T, N)``
+    :param state: ``(B, T, S)`` the state each value is mixed with
+    :param filled: ``(B, T)`` 1 where the transition exists
+    """
+    steps = filled.bool()
+    mixed = mixer(agent_values[steps], state[steps]).squeeze(-1)
+    return agent_values.new_zeros(steps.shape).masked_scatter(steps, mixed)
 
 
 def td_lambda_targets(
@@ -430,7 +448,7 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
         n_observations = batch.filled.sum(1).long() + 1
         q_values, coordination = self.q_net(batch.obs, last_actions, batch.alive, lengths=n_observations)
         chosen = q_values[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
-        q_total = self.mixer(chosen, batch.state[:, :-1]).squeeze(-1)
+        q_total = mix_transitions(self.mixer, chosen, batch.state[:, :-1], batch.filled)
         with th.no_grad():
             target_q_values, _ = self.q_net_target(
                 batch.obs, last_actions, batch.alive, lengths=n_observations
@@ -438,7 +456,7 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
             next_agent_values = self._next_agent_values(
                 q_values[:, 1:].detach(), target_q_values[:, 1:], batch.action_mask[:, 1:]
             )
-            next_values = self.mixer_target(next_agent_values, batch.state[:, 1:]).squeeze(-1)
+            next_values = mix_transitions(self.mixer_target, next_agent_values, batch.state[:, 1:], batch.filled)
             targets = self.compute_targets(batch, next_values)
         n_filled = batch.filled.sum()
         td_error = (q_total - targets) * batch.filled
