@@ -9,6 +9,7 @@ a batch in one call.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import torch as th
 from torch import nn
@@ -41,6 +42,9 @@ class CoordinationModule(nn.Module):
 
     message_dim: int = 0
     history_len: int = 1
+    #: False for a module whose output does not depend on the values of its input (no messages, no loss):
+    #: the algorithm then hands it the bare observations rather than building the agent inputs for it.
+    reads_inputs: ClassVar[bool] = True
 
     def __init__(self, obs_dim: int, n_agents: int) -> None:
         super().__init__()
@@ -68,6 +72,8 @@ class CoordinationModule(nn.Module):
 
 class NoCoordination(CoordinationModule):
     """QMIX/VDN: no messages."""
+
+    reads_inputs = False
 
     def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
         B, T, N, _ = obs.shape

@@ -166,7 +166,10 @@ class GraphQNetwork(nn.Module):
         self.base_input_dim = (
             obs_dim + (n_actions if obs_last_action else 0) + (n_agents if obs_agent_id else 0)
         )
-        self.coordination_dim = self.base_input_dim if coordination_input == "agent_input" else obs_dim
+        self.coordination_reads_agent_input = (
+            coordination_input == "agent_input" and coordination_class.reads_inputs
+        )
+        self.coordination_dim = self.base_input_dim if self.coordination_reads_agent_input else obs_dim
         try:
             self.coordination = coordination_class(self.coordination_dim, n_agents, **coordination_kwargs)
         except TypeError as error:
@@ -185,44 +188,73 @@ class GraphQNetwork(nn.Module):
             parts.append(one_hot_or_zero(last_actions, self.n_actions))
         return with_agent_ids(th.cat(parts, dim=-1), self.n_agents if self.obs_agent_id else 0)
 
-    def coordination_features(self, obs: th.Tensor, base_inputs: th.Tensor) -> th.Tensor:
-        """What the coordination module reads (see ``coordination_input``)."""
-        return base_inputs if self.coordination_input == "agent_input" else obs
+    def coordination_features(
+        self, obs: th.Tensor, last_actions: th.Tensor, base_inputs: th.Tensor | None = None
+    ) -> th.Tensor:
+        """What the coordination module reads (see ``coordination_input``; the bare observations for a
+        module that does not read its input). ``base_inputs``: ``base_inputs(obs, last_actions)`` if built."""
+        if not self.coordination_reads_agent_input:
+            return obs
+        return self.base_inputs(obs, last_actions) if base_inputs is None else base_inputs
 
     @staticmethod
     def _with_messages(base_inputs: th.Tensor, messages: th.Tensor) -> th.Tensor:
         return base_inputs if messages.shape[-1] == 0 else th.cat([base_inputs, messages], dim=-1)
 
-    def _recurrent_q(self, inputs: th.Tensor, lengths: th.Tensor | None) -> th.Tensor:
-        """Run the agent network over ``(B, T, N, ·)`` inputs from a zero state; return ``(B, T, N, A)`` Q.
+    def _recurrent_q(
+        self,
+        obs: th.Tensor,
+        last_actions: th.Tensor,
+        messages: th.Tensor,
+        lengths: th.Tensor | None,
+        base_inputs: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """Run the agent network over ``(B, T, N, ·)`` episodes from a zero state; return ``(B, T, N, A)`` Q.
 
         With ``lengths`` (``(B,)`` valid steps per episode) the network skips most of the padding, which
         in a batch of episodes of mixed lengths is most of the work: the episodes, longest first (as the
         replay samples them; else they are gathered in that order), are run in a few spans of steps
         (:func:`length_spans`), each over the episodes still going at its first step, the GRU state
-        carried from span to span. The valid steps get the Q-values of the padded run
-        (up to float order); padded steps get ``q_head(0)``. Unlike packing (one sequence batch per step),
-        each span is one dense GRU call, whose backward pass is fast on the CPU too.
+        carried from span to span. The agent inputs are built span by span, for those episodes only.
+        The valid steps get the Q-values of the padded run (up to float order); padded steps get
+        ``q_head(0)``. Unlike packing (one sequence batch per step), each span is one dense GRU call,
+        whose backward pass is fast on the CPU too.
+
+        :param base_inputs: ``base_inputs(obs, last_actions)`` where already built (None: built here)
         """
-        batch, horizon, n_agents, _ = inputs.shape
+        parts = [obs, last_actions, messages, base_inputs]
         if lengths is None:
-            return self._agent_network(inputs, None)[0]
+            return self._agent_network(self._span_inputs(*parts), None)[0]
+        batch, horizon, n_agents, _ = obs.shape
         order = th.argsort(lengths, descending=True, stable=True)
         in_order = bool((order == th.arange(batch, device=order.device)).all())  # as the replay samples
         spans = length_spans(lengths[order].tolist(), horizon)
         if not in_order:
-            inputs = inputs.index_select(0, order)
+            parts = [None if part is None else part.index_select(0, order) for part in parts]
         # Spans as slices of one split, so that where the inputs carry gradients (messages) the backward
         # pass writes each input once, not a full-size gradient per span.
-        pieces = inputs[:, : spans[-1][1]].split([stop - start for start, stop, _ in spans], dim=1)
-        q_values = self.q_head(inputs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
+        widths = [stop - start for start, stop, _ in spans]
+        pieces = [
+            [None] * len(spans) if part is None else part[:, : spans[-1][1]].split(widths, dim=1)
+            for part in parts
+        ]
+        q_values = self.q_head(obs.new_zeros(self.hidden_dim)).expand(batch, horizon, n_agents, -1).clone()
         hidden = None
-        for piece, (start, stop, n_live) in zip(pieces, spans):
+        for *span_parts, (start, stop, n_live) in zip(*pieces, spans):
             if hidden is not None:
                 hidden = hidden[:, : n_live * n_agents]
-            span_q, hidden = self._agent_network(piece[:n_live], hidden)
+            inputs = self._span_inputs(*(None if part is None else part[:n_live] for part in span_parts))
+            span_q, hidden = self._agent_network(inputs, hidden)
             q_values[:n_live, start:stop] = span_q
         return q_values if in_order else q_values[th.argsort(order)]
+
+    def _span_inputs(
+        self, obs: th.Tensor, last_actions: th.Tensor, messages: th.Tensor, base_inputs: th.Tensor | None
+    ) -> th.Tensor:
+        """The agent network's input ``[obs, last action, agent id, message]`` of some episodes' steps."""
+        if base_inputs is None:
+            base_inputs = self.base_inputs(obs, last_actions)
+        return self._with_messages(base_inputs, messages)
 
     def _agent_network(self, inputs: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
         """``Linear -> ReLU -> GRU -> Linear`` over ``(B, T, N, ·)`` inputs from GRU state ``hidden``
@@ -246,9 +278,10 @@ class GraphQNetwork(nn.Module):
         :param lengths: ``(B,)`` valid steps of each episode, to skip the padding (see :meth:`_recurrent_q`)
         :return: ``(B, T, N, A)`` Q-values and the coordination output
         """
-        base = self.base_inputs(obs, last_actions)
-        coordination = self.coordination(self.coordination_features(obs, base), alive)
-        q_values = self._recurrent_q(self._with_messages(base, coordination.messages), lengths)
+        features = self.coordination_features(obs, last_actions)
+        coordination = self.coordination(features, alive)
+        base = features if self.coordination_reads_agent_input else None
+        q_values = self._recurrent_q(obs, last_actions, coordination.messages, lengths, base_inputs=base)
         return q_values, coordination
 
     def step(
@@ -504,8 +537,9 @@ class GraphPolicy(BasePolicy):
         :return: ``(n_envs, N, A)`` Q-values and the state after this step (``last_action`` not yet set)
         """
         obs = obs[:, None]
-        base = self.q_net.base_inputs(obs, state.last_action[:, None])
-        features = self.q_net.coordination_features(obs, base)
+        last_action = state.last_action[:, None]
+        base = self.q_net.base_inputs(obs, last_action)
+        features = self.q_net.coordination_features(obs, last_action, base_inputs=base)
         feature_history = th.cat([state.feature_history[:, 1:], features], dim=1)
         alive_history = th.cat([state.alive_history[:, 1:], alive[:, None]], dim=1)
         q_values, hidden = self.q_net.step(base, feature_history, alive_history, state.hidden)
