@@ -8,6 +8,7 @@ actions) is the contract of ``graphmarl_envs.joint``; its check is
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -26,14 +27,17 @@ def random_available_actions(action_mask: np.ndarray, rng: Any = np.random) -> n
     return (rng.random(np.shape(action_mask)) * action_mask).argmax(axis=-1)
 
 
-def with_agent_ids(features: th.Tensor, n_agent_ids: int) -> th.Tensor:
+def with_agent_ids(features: th.Tensor | Sequence[th.Tensor], n_agent_ids: int) -> th.Tensor:
     """``(..., N, F)`` features followed by each agent's one-hot id (unchanged when ``n_agent_ids`` is 0).
 
+    ``features`` may be several ``(..., N, F_k)`` parts: they and the ids are joined in one
+    concatenation (a batch of episodes' inputs is large, so each copy of it counts).
     A parameter-shared network needs the id to give agents in the same situation different roles (as
     pymarl's ``obs_agent_id`` and MAAC's separate per-agent networks do).
     """
-    if n_agent_ids == 0:
-        return features
-    n_agents = features.shape[-2]
-    ids = th.eye(n_agents, dtype=features.dtype, device=features.device).expand(*features.shape[:-2], -1, -1)
-    return th.cat([features, ids], dim=-1)
+    parts = [features] if isinstance(features, th.Tensor) else list(features)
+    if n_agent_ids:
+        like = parts[0]
+        ids = th.eye(like.shape[-2], dtype=like.dtype, device=like.device).expand(*like.shape[:-2], -1, -1)
+        parts.append(ids)
+    return parts[0] if len(parts) == 1 else th.cat(parts, dim=-1)

@@ -94,8 +94,12 @@ class GroupDivider(nn.Module):
             return self.forward(obs)[steps]
         n_steps, n_agents, d = obs.shape[1], obs.shape[2], obs.shape[3]
         hidden_dim = self.hidden.out_features
-        weight = self.hidden.weight.view(hidden_dim, self.window, d)
         marked = obs[steps]  # (S, N, d)
+        # Every marked step through every weight block at once: (l, S, N, hidden), block k first, so
+        # that each window's terms are gathered as narrow projected rows rather than as observations.
+        blocks = self.hidden.weight.view(hidden_dim, self.window, d).permute(2, 1, 0).reshape(d, -1)
+        projected = (marked @ blocks).view(-1, n_agents, self.window, hidden_dim)
+        projected = projected.permute(2, 0, 1, 3).contiguous()
         row = (steps.flatten().cumsum(0) - 1).view(steps.shape).masked_fill(~steps, -1)  # packed row of a step
         features = self.hidden.bias.expand(marked.shape[0], n_agents, hidden_dim).clone()
         for k in range(self.window):  # step t takes o_{t-l+k} through weight block k
@@ -104,8 +108,8 @@ class GroupDivider(nn.Module):
                 continue
             previous = nn.functional.pad(row[:, : n_steps - lag], (lag, 0), value=-1)[steps]
             has_previous = previous >= 0
-            projected = marked.index_select(0, previous[has_previous]) @ weight[:, k].T
-            features.index_add_(0, has_previous.nonzero().squeeze(1), projected)
+            terms = projected[k].index_select(0, previous[has_previous])
+            features.index_add_(0, has_previous.nonzero().squeeze(1), terms)
         return self.out(th.relu(features))
 
     def last_step(self, obs: th.Tensor) -> th.Tensor:

@@ -186,7 +186,7 @@ class GraphQNetwork(nn.Module):
         parts = [obs]
         if self.obs_last_action:
             parts.append(one_hot_or_zero(last_actions, self.n_actions))
-        return with_agent_ids(th.cat(parts, dim=-1), self.n_agents if self.obs_agent_id else 0)
+        return with_agent_ids(parts, self.n_agents if self.obs_agent_id else 0)
 
     def coordination_features(
         self, obs: th.Tensor, last_actions: th.Tensor, base_inputs: th.Tensor | None = None
