@@ -128,10 +128,16 @@ def test_batch_masks_stop_at_the_episode_end_and_padding_does_not_change_the_los
     assert th.allclose(loss, noisy_loss)
 
 
-def test_skipping_the_padding_keeps_the_valid_q_values_and_their_gradients() -> None:
+@pytest.mark.parametrize("coordination", ["none", "dicg", "gacg", "g2acg"])
+def test_skipping_the_padding_keeps_the_valid_q_values_and_their_gradients(coordination: str) -> None:
     """The unroll over spans of the longest episodes equals the padded unroll on every valid step, forward
-    and backward; padded steps get ``q_head(0)``."""
-    model = small_model(env=make_vec(n_envs=2, terminate_prob=0.4, episode_limit=6))
+    and backward (messages included: their gradients reach the coordination module through the spans);
+    padded steps get ``q_head(0)``."""
+    kwargs = dict(window=2, stochastic_graph=False) if coordination in ("gacg", "g2acg") else {}
+    model = small_model(
+        env=make_vec(n_envs=2, terminate_prob=0.4, episode_limit=6),
+        policy_kwargs=dict(coordination=coordination, coordination_kwargs=kwargs),
+    )
     model.learn(150)
     batch = model.replay_buffer.sample(8)
     start = th.full_like(batch.actions[:, :1], -1)
@@ -148,12 +154,16 @@ def test_skipping_the_padding_keeps_the_valid_q_values_and_their_gradients() -> 
         q_values, _ = net(batch.obs[order], last_actions[order], batch.alive[order], lengths=lengths if lengths is None else lengths[order])
         (q_values[valid[order]] ** 2).sum().backward()
         q_values = q_values[th.argsort(order)]
-        results.append((q_values.detach(), [parameter.grad.clone() for parameter in net.parameters()]))
+        # (GACG's released form leaves some of its parameters without gradient)
+        grads = {name: th.zeros_like(p) if p.grad is None else p.grad.clone() for name, p in net.named_parameters()}
+        results.append((q_values.detach(), grads))
     (padded, padded_grads), *span_results = results
+    if coordination != "none":
+        assert any(grad.abs().sum() > 0 for name, grad in padded_grads.items() if name.startswith("coordination."))
     for spans, span_grads in span_results:
         assert th.allclose(padded[valid], spans[valid], atol=1e-6)
-        for padded_grad, span_grad in zip(padded_grads, span_grads):
-            assert th.allclose(padded_grad, span_grad, rtol=1e-4, atol=1e-6)
+        for name, padded_grad in padded_grads.items():
+            assert th.allclose(padded_grad, span_grads[name], rtol=1e-4, atol=1e-6), name
         with th.no_grad():
             assert th.allclose(spans[~valid], net.q_head(th.zeros(net.hidden_dim)).expand_as(spans[~valid]))
 
