@@ -2,7 +2,8 @@
 
 ``python benchmarks/calibration_report.py LOG_FOLDER [LOG_FOLDER ...] --out benchmarks/results/smac_calibration/report``
 reads every run under the log folders (``seed_<s>/<algo>/<env>_<k>/evaluations.npz``, finished or still
-going) and the training log beside it (``seed_<s>/<algo>/<env>.train.log``, whose logger tables give the
+going) and the training log beside it (``seed_<s>/<algo>/<env>.train.log``, or ``.train.log.gz`` in a
+``benchmark --record`` folder, whose logger tables give the
 wall time of each step count), and writes:
 
 * ``<out>.md`` / ``<out>.csv``: one row per run: profile, map, seed, steps reached, final and best test
@@ -27,7 +28,7 @@ import re
 import numpy as np
 import yaml
 
-from sb3_graphmarl.zoo.benchmark import first_step_at
+from sb3_graphmarl.zoo.benchmark import first_step_at, open_train_log
 
 _TABLE_ROW = re.compile(r"\|\s+(time_elapsed|total_timesteps)\s+\|\s+([0-9.]+)")
 
@@ -43,7 +44,7 @@ def wall_clock(train_log: str) -> tuple[np.ndarray, np.ndarray, float]:
     new sitting's own time to it). The pause between sittings is not counted.
     """
     sittings, elapsed = [], None
-    with open(train_log) as handle:
+    with open_train_log(train_log) as handle:
         for line in handle:
             match = _TABLE_ROW.search(line)
             if match is None:
@@ -94,7 +95,9 @@ def collect(log_folders: list[str]) -> list[dict]:
             data = np.load(path)
             timesteps, rates = data["timesteps"], data["successes"].mean(axis=1)
             log = os.path.join(os.path.dirname(run_folder), f"{env}.train.log")
-            steps, seconds, last_rate = wall_clock(log) if os.path.isfile(log) else (np.zeros(0), np.zeros(0), np.nan)
+            # a record (``benchmark --record``) keeps it gzipped
+            log = next((name for name in (log, f"{log}.gz") if os.path.isfile(name)), None)
+            steps, seconds, last_rate = wall_clock(log) if log else (np.zeros(0), np.zeros(0), np.nan)
             hours = np.interp(timesteps, steps, seconds) / 3600 if steps.size else np.full(len(timesteps), np.nan)
             returns = data["results"].mean(axis=1)
             rows.append(dict(

@@ -1,7 +1,8 @@
 """Value estimates against realised returns, and episode lengths, over a value-decomposition run.
 
 ``python benchmarks/training_diagnostics.py TRAIN_LOG [TRAIN_LOG ...] --out PREFIX`` reads the SB3 logger
-tables of ``zoo train`` logs (``<log folder>/seed_<s>/<algo>/<env>.train.log``) and plots, against env
+tables of ``zoo train`` logs (``<log folder>/seed_<s>/<algo>/<env>.train.log``, or a record's
+``.train.log.gz``) and plots, against env
 steps: the mean Q of the taken actions (``train/q_taken_mean``) and of the targets
 (``train/target_mean``) beside the mean return of the training episodes (``rollout/ep_rew_mean``, the
 realised, undiscounted team return), and the training episodes' mean length (``rollout/ep_len_mean``),
@@ -19,6 +20,8 @@ import re
 
 import numpy as np
 
+from sb3_graphmarl.zoo.benchmark import open_train_log
+
 _ROW = re.compile(r"^\|\s+([a-z_]+)\s+\|\s+(-?[0-9.e+-]+)\s+\|")
 KEYS = ("total_timesteps", "q_taken_mean", "target_mean", "ep_rew_mean", "ep_len_mean")
 
@@ -27,7 +30,7 @@ def read_tables(train_log: str) -> dict[str, np.ndarray]:
     """The last value of each of :data:`KEYS` at every logger table that has a step count, by steps."""
     rows: list[dict[str, float]] = []
     current: dict[str, float] = {}
-    with open(train_log) as handle:
+    with open_train_log(train_log) as handle:
         for line in handle:
             if line.startswith("-----") and current:
                 if "total_timesteps" in current:
@@ -81,7 +84,7 @@ def main() -> None:
         writer = csv.writer(handle)
         writer.writerow(["run", *KEYS])
         for train_log in args.train_logs:
-            name = os.path.basename(train_log).removesuffix(".train.log")
+            name = os.path.basename(train_log).removesuffix(".gz").removesuffix(".train.log")
             series = read_tables(train_log)
             steps = series["total_timesteps"]
             for row in zip(*(series[key] for key in KEYS)):

@@ -44,6 +44,7 @@ import argparse
 import contextlib
 import ctypes
 import glob
+import gzip
 import hashlib
 import json
 import os
@@ -57,7 +58,7 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -411,6 +412,11 @@ def training_log_path(log_folder: str, algo: str, env: str, seed: int) -> str:
     return os.path.join(log_folder, f"seed_{seed}", algo, env.replace("/", "-") + ".train.log")
 
 
+def open_train_log(path: str) -> IO[str]:
+    """A training log for reading as text: ``<env>.train.log``, or gzipped (``.gz``) as a record keeps it."""
+    return gzip.open(path, "rt") if path.endswith(".gz") else open(path)
+
+
 @contextlib.contextmanager
 def trainings_end_with_this_process() -> Iterator[None]:
     """Stop the running trainings when the block is left by an error, Ctrl-C or (in the main thread) a
@@ -532,7 +538,9 @@ def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder:
 
 
 def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> list[str]:
-    """Copy the :data:`RECORD_FILES` of the finished run of ``row`` from ``log_folder`` to ``record_folder``.
+    """Copy the :data:`RECORD_FILES` of the finished run of ``row`` from ``log_folder`` to ``record_folder``,
+    and its training log gzipped (``<env>.train.log.gz``: the logger tables of every sitting, from which
+    the wall time of each evaluation and the training diagnostics are rebuilt without the log folder).
 
     :return: the copied files' paths in ``record_folder`` (none for a failed run)
     """
@@ -549,6 +557,13 @@ def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> l
             os.makedirs(os.path.dirname(target), exist_ok=True)
             shutil.copyfile(source, target)
             copied.append(target)
+    train_log = training_log_path(log_folder, str(row["algo"]), str(row["env"]), int(str(row["seed"])))
+    if os.path.isfile(train_log):
+        target = os.path.join(record_folder, os.path.relpath(train_log, log_folder)) + ".gz"
+        os.makedirs(os.path.dirname(target), exist_ok=True)
+        with open(train_log, "rb") as source, gzip.open(target, "wb") as packed:
+            shutil.copyfileobj(source, packed)
+        copied.append(target)
     return copied
 
 
