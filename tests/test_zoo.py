@@ -523,11 +523,11 @@ def test_benchmark_record_restores_a_lost_log_folder_for_resume(tmp_path, monkey
     (first,) = run_suite(suite, str(logs), extra_args=train_args, record_folder=str(record))
     kept = sorted(path.relative_to(record).as_posix() for path in record.rglob("*") if path.is_file())
     run = f"seed_0/qmix/{TINY_ENV.replace('/', '-')}_1"
-    assert kept == [f"{run}/{name}" for name in (
+    assert kept == sorted([f"seed_0/qmix/{TINY_ENV.replace('/', '-')}.train.log.gz"] + [f"{run}/{name}" for name in (
         "benchmark_row.json", "evaluations.npz",
         f"{TINY_ENV.replace('/', '-')}/args.yml", f"{TINY_ENV.replace('/', '-')}/command.txt",
         f"{TINY_ENV.replace('/', '-')}/config.yml",
-    )], kept  # no models
+    )]), kept  # no models; the training log gzipped
     shutil.rmtree(logs)
     shutil.copytree(record, logs)
 
