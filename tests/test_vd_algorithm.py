@@ -315,6 +315,21 @@ def test_loss_targets_bootstrap_from_the_next_state(game: str, monkeypatch) -> N
     th.testing.assert_close(captured[0][filled], hand_one_step_targets(model, batch)[filled])
 
 
+@pytest.mark.parametrize("coordination", ["gacg", "g2acg"])
+def test_the_group_divider_reads_the_raw_observations_as_the_released_code(coordination: str) -> None:
+    """GACG's divider windows the observations alone; the agent input's last action and id are not in it."""
+    model = small_model(policy_kwargs=dict(coordination=coordination, coordination_kwargs=dict(window=2)))
+    net = model.q_net
+    assert net.coordination_dim == net.base_input_dim > net.obs_dim
+    for module in (net.coordination, model.q_net_target.coordination):
+        assert module.divider_input_dim == net.obs_dim
+        assert module.group_divider.hidden.in_features == 2 * net.obs_dim
+    chosen = small_model(policy_kwargs=dict(
+        coordination=coordination, coordination_kwargs=dict(window=2, divider_input_dim=net.base_input_dim)
+    ))
+    assert chosen.q_net.coordination.divider_input_dim == net.base_input_dim  # an explicit width wins
+
+
 # ------------------------------------------------------------------------------- recurrent acting
 @pytest.mark.parametrize("coordination", ["none", "dicg", "gacg"])
 def test_step_by_step_q_values_match_the_training_unroll(coordination: str) -> None:

@@ -206,7 +206,8 @@ class GroupGraphModule(_CheckedModule):
         (observation + actions + agents, 150 on 3s5z)
     :param divider_input_dim: the divider reads only the first ``divider_input_dim`` features of
         ``obs`` (default: all). The released divider reads the raw observations alone, so a module
-        fed ``[observation, last action, agent id]`` reproduces it with the observation length.
+        fed ``[observation, last action, agent id]`` reproduces it with the observation length (what
+        ``GraphPolicy`` passes by default).
     :param gumbel_temperature: temperature of the straight-through group relaxation
     :param stochastic_graph: draw random graphs (False: the noise-free graph, e.g. for evaluation
         or a deterministic target network)

@@ -170,6 +170,11 @@ class GraphQNetwork(nn.Module):
             coordination_input == "agent_input" and coordination_class.reads_inputs
         )
         self.coordination_dim = self.base_input_dim if self.coordination_reads_agent_input else obs_dim
+        from sb3_graphmarl.nn.coordination import GroupGraphModule
+
+        if self.coordination_reads_agent_input and issubclass(coordination_class, GroupGraphModule):
+            # GACG's released divider reads its window's raw observations, not the last actions and ids
+            coordination_kwargs = {"divider_input_dim": obs_dim, **coordination_kwargs}
         try:
             self.coordination = coordination_class(self.coordination_dim, n_agents, **coordination_kwargs)
         except TypeError as error:
