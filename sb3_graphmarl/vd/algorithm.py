@@ -456,7 +456,9 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
             next_agent_values = self._next_agent_values(
                 q_values[:, 1:].detach(), target_q_values[:, 1:], batch.action_mask[:, 1:]
             )
-            next_values = mix_transitions(self.mixer_target, next_agent_values, batch.state[:, 1:], batch.filled)
+            next_values = mix_transitions(
+                self.mixer_target, next_agent_values, batch.state[:, 1:], batch.filled
+            )
             targets = self.compute_targets(batch, next_values)
         n_filled = batch.filled.sum()
         td_error = (q_total - targets) * batch.filled
