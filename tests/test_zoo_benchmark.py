@@ -357,10 +357,11 @@ def test_the_calibration_clock_adds_the_sittings_of_a_resumed_run(tmp_path):
     assert last_rate == 4.0
 
 
-def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(tmp_path):
+@pytest.mark.parametrize("setting", ["", "heads8"])  # a suite with settings keeps a folder per setting
+def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(tmp_path, setting):
     report = _benchmark_script("calibration_report")
     logs, record = tmp_path / "logs", tmp_path / "record"
-    run = logs / "seed_1" / "qmix" / "graphmarl-Combat-3m-v0_1"
+    run = logs / setting / "seed_1" / "qmix" / "graphmarl-Combat-3m-v0_1"
     run.mkdir(parents=True)
     np.savez(run / "evaluations.npz", timesteps=np.array([100, 200]), results=np.zeros((2, 4)),
              ep_lengths=np.full((2, 4), 50), successes=np.array([[0, 0, 0, 1], [1, 1, 0, 1]]))
@@ -369,11 +370,11 @@ def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(
     (run.parent / "graphmarl-Combat-3m-v0.train.log").write_text(log_text)
     row = dict(algo="qmix", env="graphmarl/Combat-3m-v0", seed=1, status="ok", run_folder=str(run))
     copied = benchmark.record_run(row, str(logs), str(record))
-    packed = record / "seed_1" / "qmix" / "graphmarl-Combat-3m-v0.train.log.gz"
+    packed = record / setting / "seed_1" / "qmix" / "graphmarl-Combat-3m-v0.train.log.gz"
     assert str(packed) in copied
     with benchmark.open_train_log(str(packed)) as handle:
         assert handle.read() == log_text
-    (recorded,) = report.collect([str(record)])
+    (recorded,) = report.collect([str(record / setting)])
     assert (recorded["seed"], recorded["final_win"], recorded["hours"]) == (1, 0.75, round(40 / 3600, 2))
     assert recorded["env_steps_per_s"] == 5.0  # 200 steps in 40 s of training
 

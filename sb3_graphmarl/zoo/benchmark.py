@@ -557,9 +557,10 @@ def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> l
             os.makedirs(os.path.dirname(target), exist_ok=True)
             shutil.copyfile(source, target)
             copied.append(target)
-    train_log = training_log_path(log_folder, str(row["algo"]), str(row["env"]), int(str(row["seed"])))
+    # beside the run folders (training_log_path), under the setting's folder for a suite with settings
+    train_log = os.path.join(os.path.dirname(folder), str(row["env"]).replace("/", "-") + ".train.log")
     if os.path.isfile(train_log):
-        target = os.path.join(record_folder, os.path.relpath(train_log, log_folder)) + ".gz"
+        target = os.path.join(record_folder, os.path.dirname(relative), os.path.basename(train_log)) + ".gz"
         os.makedirs(os.path.dirname(target), exist_ok=True)
         with open(train_log, "rb") as source, gzip.open(target, "wb") as packed:
             shutil.copyfileobj(source, packed)
