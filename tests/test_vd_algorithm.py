@@ -315,6 +315,14 @@ def test_loss_targets_bootstrap_from_the_next_state(game: str, monkeypatch) -> N
     th.testing.assert_close(captured[0][filled], hand_one_step_targets(model, batch)[filled])
 
 
+@pytest.mark.parametrize("coordination", ["none", "dicg", "gacg", "g2acg"])
+def test_graph_modules_read_the_agent_input_and_qmix_gets_none_built(coordination: str) -> None:
+    """DICG/GACG/G2ACG read ``[obs, last action, id]`` as the released code; QMIX's module reads nothing."""
+    net = small_model(policy_kwargs=dict(coordination=coordination)).q_net
+    assert net.coordination_reads_agent_input == (coordination != "none")
+    assert net.coordination_dim == (net.obs_dim if coordination == "none" else net.base_input_dim)
+
+
 @pytest.mark.parametrize("coordination", ["gacg", "g2acg"])
 def test_the_group_divider_reads_the_raw_observations_as_the_released_code(coordination: str) -> None:
     """GACG's divider windows the observations alone; the agent input's last action and id are not in it."""
