@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 import torch as th
 
@@ -256,6 +258,58 @@ def test_group_graph_modules_propagate_live_steps_alone_as_over_the_whole_batch(
         assert (expected is None) == (actual is None)
         if expected is not None:
             th.testing.assert_close(actual, expected, rtol=1e-10, atol=1e-12)
+
+@pytest.mark.parametrize("config", ["gacg-official", "gacg-paper", "g2acg-official", "g2acg-paper"])
+def test_a_target_copy_given_the_online_pass_computes_its_own_messages(config):
+    """``messages(..., reuse=online.reusable)`` of a target copy whose trained parameters (and, where the
+    divider trains, its divider) have drifted from the online copy's equals the target's own messages:
+    only what depends on the batch alone, and a frozen divider's groups, is taken over."""
+    import copy
+
+    th.manual_seed(0)
+    online = make(config).double()
+    target = copy.deepcopy(online).eval()
+    with th.no_grad():
+        for param in target.parameters():
+            if param.requires_grad:  # what trains drifts apart; a frozen divider stays equal in both copies
+                param.add_(th.randn_like(param))
+    frozen_divider = not online.train_group_divider
+    assert frozen_divider == all(
+        th.equal(a, b) for a, b in zip(online.group_divider.parameters(), target.group_divider.parameters())
+    )
+    obs, alive = episode_batch()
+    obs = obs.double()
+    out = online(obs, alive)
+    assert (out.reusable.groups is not None) == frozen_divider
+    th.manual_seed(1)
+    reused = target.messages(obs, alive, out.reusable)
+    th.manual_seed(1)
+    own = target.messages(obs, alive)
+    th.manual_seed(1)
+    forward = target(obs, alive).messages
+    th.testing.assert_close(reused, own, rtol=0, atol=0)
+    th.testing.assert_close(own, forward, rtol=0, atol=0)
+    assert reused.abs().sum() > 0
+    if not frozen_divider:  # the groups of the online divider would give other messages
+        online_groups = online.divide_groups(obs, alive, steps=alive.any(-1))[:, None]
+        forced = dataclasses.replace(out.reusable, groups=online_groups)
+        th.manual_seed(1)
+        assert not th.allclose(target.messages(obs, alive, forced), own)
+    other_obs, other_alive = obs[:2], alive[:2]
+    with pytest.raises(ValueError, match="reuse holds graph inputs of a batch"):
+        target.messages(other_obs, other_alive, out.reusable)
+
+
+def test_modules_without_reusable_parts_ignore_reuse():
+    obs, alive = episode_batch()
+    for config in ("dicg",):
+        module = make(config)
+        out = module(obs, alive)
+        assert out.reusable is None
+        th.testing.assert_close(module.messages(obs, alive, out.reusable), out.messages)
+    none = NoCoordination(D, N)
+    assert none.messages(obs, alive).shape == (B, T, N, 0)
+
 
 def test_g2acg_attention_is_over_the_sampled_neighbourhood():
     th.manual_seed(0)

@@ -338,6 +338,41 @@ def test_the_group_divider_reads_the_raw_observations_as_the_released_code(coord
     assert chosen.q_net.coordination.divider_input_dim == net.base_input_dim  # an explicit width wins
 
 
+@pytest.mark.parametrize("coordination", ["none", "dicg", "gacg", "g2acg"])
+def test_the_target_pass_given_the_online_pass_gives_the_target_networks_own_q_values(coordination: str) -> None:
+    """The target network reads the online pass's ``reusable`` parts (e.g. a frozen divider's groups) and
+    gets its own Q-values all the same, after the two networks' trained parameters have drifted apart."""
+    kwargs = dict(window=2) if coordination in ("gacg", "g2acg") else {}
+    model = small_model(policy_kwargs=dict(coordination=coordination, coordination_kwargs=kwargs))
+    model.learn(60)
+    with th.no_grad():
+        for param in model.q_net.parameters():
+            if param.requires_grad:
+                param.add_(0.3 * th.randn_like(param))
+    batch = model.replay_buffer.sample(4)
+    last_actions = th.cat([th.full_like(batch.actions[:, :1], -1), batch.actions], dim=1)
+    lengths = batch.filled.sum(1).long() + 1
+    _, online = model.q_net(batch.obs, last_actions, batch.alive, lengths=lengths)
+    with th.no_grad():
+        th.manual_seed(3)
+        reused, output = model.q_net_target(batch.obs, last_actions, batch.alive, lengths=lengths, reuse=online)
+        th.manual_seed(3)
+        own, _ = model.q_net_target(batch.obs, last_actions, batch.alive, lengths=lengths)
+    th.testing.assert_close(reused, own, rtol=0, atol=0)
+    assert output.stats == {} and float(output.aux_loss) == 0.0  # a target pass computes messages alone
+
+
+def test_the_agent_input_layer_reads_the_inputs_and_the_messages_concatenated() -> None:
+    """The input layer, applied as two products, is ``input_layer([obs, last action, id, message])``: the
+    weight's leading columns read the base inputs, its last ones the message."""
+    net = small_model(G2ACG, policy_kwargs=dict(coordination_kwargs=dict(window=2))).q_net
+    gen = th.Generator().manual_seed(0)
+    base = th.randn(2, 3, net.n_agents, net.base_input_dim, generator=gen)
+    messages = th.randn(2, 3, net.n_agents, net.coordination.message_dim, generator=gen)
+    expected = th.relu(net.input_layer(th.cat([base, messages], dim=-1)))
+    th.testing.assert_close(net._input_features(None, None, messages, base), expected)
+
+
 # ------------------------------------------------------------------------------- recurrent acting
 @pytest.mark.parametrize("coordination", ["none", "dicg", "gacg"])
 def test_step_by_step_q_values_match_the_training_unroll(coordination: str) -> None:

@@ -9,7 +9,7 @@ a batch in one call.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch as th
 from torch import nn
@@ -20,11 +20,15 @@ class CoordinationOutput:
     """:param messages: ``(B, T, N, message_dim)``
     :param aux_loss: scalar tensor added to the TD loss (e.g. GACG's group-distance loss), 0 if none
     :param stats: detached scalar diagnostics for the logger (edge density, attention entropy, ...)
+    :param reusable: what of this pass depends on its inputs alone, or on parts of the module that never
+        train, and so may be handed to :meth:`CoordinationModule.messages` of a copy of the module on the
+        same inputs (the target network's pass over the batch the online network just read); None: nothing
     """
 
     messages: th.Tensor
     aux_loss: th.Tensor
     stats: dict[str, float] = field(default_factory=dict)
+    reusable: Any = None
 
 
 class CoordinationModule(nn.Module):
@@ -56,6 +60,17 @@ class CoordinationModule(nn.Module):
         :param alive: ``(B, T, N)`` bool; dead agents neither send nor receive messages
         """
         raise NotImplementedError
+
+    def messages(self, obs: th.Tensor, alive: th.Tensor, reuse: Any = None) -> th.Tensor:
+        """The messages alone, without the auxiliary loss and the diagnostics, as a target network needs them.
+
+        :param obs: ``(B, T, N, obs_dim)`` float
+        :param alive: ``(B, T, N)`` bool
+        :param reuse: the ``reusable`` output of a copy of this module (same frozen parts) on the same
+            ``obs`` and ``alive``, or None. The default ignores it and runs :meth:`forward`.
+        :return: ``(B, T, N, message_dim)``
+        """
+        return self(obs, alive).messages
 
     def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
         """The messages of the final step of a history, for acting step by step.

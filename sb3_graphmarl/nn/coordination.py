@@ -14,8 +14,8 @@ by passing that concatenation (with ``obs_dim`` set accordingly).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-
 from dataclasses import dataclass
 
 import torch as th
@@ -157,6 +157,26 @@ class SampledGraph:
     edge_mean: th.Tensor
     groups: th.Tensor
     has_window: th.Tensor
+
+
+@dataclass
+class GraphInputs:
+    """What the graphs of a batch read that depends on the batch alone, or on the divider where it is
+    frozen, packed over the steps with a live agent: a target copy of the module takes it from the
+    online copy's pass (``CoordinationOutput.reusable``) instead of computing it again.
+
+    :param live_steps: ``(B, T)`` bool, the steps with a live agent (S of them)
+    :param live: ``(S, 1, N)`` bool alive flags of those steps
+    :param features: ``(S, 1, N, obs_dim)`` their inputs
+    :param has_window: ``(S, 1)`` steps with a full observation window
+    :param groups: ``(S, 1, N, m)`` memberships, or None where they are not shared (a divider that trains)
+    """
+
+    live_steps: th.Tensor
+    live: th.Tensor
+    features: th.Tensor
+    has_window: th.Tensor
+    groups: th.Tensor | None
 
 
 class GroupGraphModule(_CheckedModule):
@@ -385,28 +405,74 @@ class GroupGraphModule(_CheckedModule):
             "groups_used": (sizes > 0).sum() / n_grouped,
         }
 
-    def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
-        alive = self._check_inputs(obs, alive)
+    def graph_inputs(self, obs: th.Tensor, alive: th.Tensor, reuse: GraphInputs | None = None) -> GraphInputs:
+        """The graphs' inputs that depend on the batch alone (and on the frozen divider): see
+        :class:`GraphInputs`. ``reuse``: those of a copy of this module on the same batch; its groups are
+        taken only where it holds them, which it does only if its divider is frozen."""
+        if reuse is not None:
+            if reuse.live_steps.shape != alive.shape[:2] or reuse.features.shape[-1] != obs.shape[-1]:
+                raise ValueError(
+                    f"reuse holds graph inputs of a batch of shape {tuple(reuse.live_steps.shape)} with "
+                    f"{reuse.features.shape[-1]} features, not of this batch {tuple(obs.shape)}"
+                )
+            if reuse.groups is not None:
+                return reuse
+            return dataclasses.replace(reuse, groups=self._live_groups(obs, alive, reuse.live_steps))
         # A step's graph and message depend on that step alone (only the divider reads a window), so, as in
         # DICG, they are computed for the steps with a live agent only, packed as (S, 1, ...): a padded
         # batch is mostly steps past the end of its shorter episodes.
         live_steps = alive.any(dim=-1)  # (B, T)
-        live = alive[live_steps][:, None]  # (S, 1, N)
-        embedding = self.feature_extractor(obs[live_steps])[:, None]
-        groups = self.divide_groups(obs, alive, steps=live_steps)[:, None]
-        has_window = full_window(alive, self.window)[live_steps][:, None]
-        graph = self.graph_from_groups(embedding, live, groups, has_window, steps=live_steps)
-        live_messages, propagation_stats = self.propagate(embedding, graph, live)
-        live_messages = live_messages * live[..., None]
-        aux_loss = self.group_loss(live_messages, graph, live)
+        return GraphInputs(
+            live_steps=live_steps,
+            live=alive[live_steps][:, None],
+            features=obs[live_steps][:, None],
+            has_window=full_window(alive, self.window)[live_steps][:, None],
+            groups=self._live_groups(obs, alive, live_steps),
+        )
+
+    def _live_groups(self, obs: th.Tensor, alive: th.Tensor, live_steps: th.Tensor) -> th.Tensor:
+        return self.divide_groups(obs, alive, steps=live_steps)[:, None]
+
+    def _live_messages(
+        self, inputs: GraphInputs
+    ) -> tuple[th.Tensor, SampledGraph, dict[str, th.Tensor]]:
+        """Messages ``(S, 1, N, message_dim)`` of the live steps, their graph and propagation diagnostics."""
+        embedding = self.feature_extractor(inputs.features)
+        graph = self.graph_from_groups(
+            embedding, inputs.live, inputs.groups, inputs.has_window, steps=inputs.live_steps
+        )
+        live_messages, propagation_stats = self.propagate(embedding, graph, inputs.live)
+        return live_messages * inputs.live[..., None], graph, propagation_stats
+
+    def _unpack(self, obs: th.Tensor, live_steps: th.Tensor, live_messages: th.Tensor) -> th.Tensor:
+        messages = obs.new_zeros(*obs.shape[:3], self.message_dim)
+        messages[live_steps] = live_messages[:, 0]
+        return messages
+
+    def forward(self, obs: th.Tensor, alive: th.Tensor) -> CoordinationOutput:
+        alive = self._check_inputs(obs, alive)
+        inputs = self.graph_inputs(obs, alive)
+        live_messages, graph, propagation_stats = self._live_messages(inputs)
+        aux_loss = self.group_loss(live_messages, graph, inputs.live)
         with th.no_grad():
-            stats = {**self.graph_stats(graph, live), **propagation_stats}
+            stats = {**self.graph_stats(graph, inputs.live), **propagation_stats}
             stats["group_loss"] = aux_loss.detach()
             names = list(stats)
             values = th.stack([stats[name].to(th.float32).reshape(()) for name in names])
-        messages = obs.new_zeros(*obs.shape[:3], self.message_dim)
-        messages[live_steps] = live_messages[:, 0]
-        return CoordinationOutput(messages, aux_loss, dict(zip(names, values.tolist())))
+        # A divider that trains differs between the online and the target copy: its groups are not handed on.
+        reusable = dataclasses.replace(inputs, groups=None) if self.train_group_divider else inputs
+        return CoordinationOutput(
+            self._unpack(obs, inputs.live_steps, live_messages),
+            aux_loss,
+            dict(zip(names, values.tolist())),
+            reusable,
+        )
+
+    def messages(self, obs: th.Tensor, alive: th.Tensor, reuse: GraphInputs | None = None) -> th.Tensor:
+        alive = self._check_inputs(obs, alive)
+        inputs = self.graph_inputs(obs, alive, reuse)
+        live_messages, _, _ = self._live_messages(inputs)
+        return self._unpack(obs, inputs.live_steps, live_messages)
 
     def step_messages(self, obs: th.Tensor, alive: th.Tensor) -> th.Tensor:
         """The final step's messages, computed for that step alone rather than for all ``window + 1``

@@ -5,7 +5,8 @@ One training step, top to bottom (:meth:`ValueDecomposition.train`):
 1. sample B whole episodes from the episode replay, padded to the longest (``filled`` masks the rest);
 2. unroll the online agents over every valid step from a zero GRU state; gather the chosen actions' Q-values
    and mix them with the state into ``Q_tot(s_t, a_t)`` (on the existing transitions only);
-3. unroll the target agents; pick the next actions (double-Q: the online argmax among the available
+3. unroll the target agents (their coordination module takes what the online one computed from the batch
+   alone, e.g. a frozen divider's groups); pick the next actions (double-Q: the online argmax among the available
    actions, otherwise the target's masked max) and mix them with the target mixer;
 4. build 1-step or TD(lambda) targets (a termination does not bootstrap; a time-limit truncation does
    only with ``time_limit_bootstrap=True``);
@@ -451,7 +452,7 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
         q_total = mix_transitions(self.mixer, chosen, batch.state[:, :-1], batch.filled)
         with th.no_grad():
             target_q_values, _ = self.q_net_target(
-                batch.obs, last_actions, batch.alive, lengths=n_observations
+                batch.obs, last_actions, batch.alive, lengths=n_observations, reuse=coordination
             )
             next_agent_values = self._next_agent_values(
                 q_values[:, 1:].detach(), target_q_values[:, 1:], batch.action_mask[:, 1:]

@@ -202,10 +202,6 @@ class GraphQNetwork(nn.Module):
             return obs
         return self.base_inputs(obs, last_actions) if base_inputs is None else base_inputs
 
-    @staticmethod
-    def _with_messages(base_inputs: th.Tensor, messages: th.Tensor) -> th.Tensor:
-        return base_inputs if messages.shape[-1] == 0 else th.cat([base_inputs, messages], dim=-1)
-
     def _recurrent_q(
         self,
         obs: th.Tensor,
@@ -229,7 +225,7 @@ class GraphQNetwork(nn.Module):
         """
         parts = [obs, last_actions, messages, base_inputs]
         if lengths is None:
-            return self._agent_network(self._span_inputs(*parts), None)[0]
+            return self._agent_network(self._input_features(*parts), None)[0]
         batch, horizon, n_agents, _ = obs.shape
         order = th.argsort(lengths, descending=True, stable=True)
         in_order = bool((order == th.arange(batch, device=order.device)).all())  # as the replay samples
@@ -248,24 +244,36 @@ class GraphQNetwork(nn.Module):
         for *span_parts, (start, stop, n_live) in zip(*pieces, spans):
             if hidden is not None:
                 hidden = hidden[:, : n_live * n_agents]
-            inputs = self._span_inputs(*(None if part is None else part[:n_live] for part in span_parts))
-            span_q, hidden = self._agent_network(inputs, hidden)
+            features = self._input_features(*(None if part is None else part[:n_live] for part in span_parts))
+            span_q, hidden = self._agent_network(features, hidden)
             q_values[:n_live, start:stop] = span_q
         return q_values if in_order else q_values[th.argsort(order)]
 
-    def _span_inputs(
-        self, obs: th.Tensor, last_actions: th.Tensor, messages: th.Tensor, base_inputs: th.Tensor | None
+    def _input_features(
+        self,
+        obs: th.Tensor | None,
+        last_actions: th.Tensor | None,
+        messages: th.Tensor,
+        base_inputs: th.Tensor | None,
     ) -> th.Tensor:
-        """The agent network's input ``[obs, last action, agent id, message]`` of some episodes' steps."""
+        """``ReLU(input_layer([obs, last action, agent id, message]))`` of some episodes' steps.
+
+        The layer is applied as one product on the base inputs plus one on the messages rather than on their
+        concatenation: the inputs are not copied, and the backward pass forms the messages' gradient alone
+        (the base inputs need none). ``base_inputs``: ``base_inputs(obs, last_actions)`` if built.
+        """
         if base_inputs is None:
             base_inputs = self.base_inputs(obs, last_actions)
-        return self._with_messages(base_inputs, messages)
+        weight = self.input_layer.weight
+        features = F.linear(base_inputs, weight[:, : self.base_input_dim], self.input_layer.bias)
+        if messages.shape[-1]:
+            features = features + F.linear(messages, weight[:, self.base_input_dim :])
+        return F.relu(features)
 
-    def _agent_network(self, inputs: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
-        """``Linear -> ReLU -> GRU -> Linear`` over ``(B, T, N, ·)`` inputs from GRU state ``hidden``
+    def _agent_network(self, features: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """``GRU -> Linear`` over ``(B, T, N, hidden_dim)`` input features from GRU state ``hidden``
         (``(1, B * N, hidden_dim)``; None: zero); return ``(B, T, N, A)`` Q-values and the last state."""
-        batch, horizon, n_agents, _ = inputs.shape
-        features = F.relu(self.input_layer(inputs))
+        batch, horizon, n_agents, _ = features.shape
         # One GRU sequence per (episode, agent): parameters are shared across agents.
         features = features.transpose(1, 2).reshape(batch * n_agents, horizon, self.hidden_dim)
         outputs, hidden = self.rnn(features, hidden)
@@ -273,7 +281,12 @@ class GraphQNetwork(nn.Module):
         return q_values, hidden
 
     def forward(
-        self, obs: th.Tensor, last_actions: th.Tensor, alive: th.Tensor, lengths: th.Tensor | None = None
+        self,
+        obs: th.Tensor,
+        last_actions: th.Tensor,
+        alive: th.Tensor,
+        lengths: th.Tensor | None = None,
+        reuse: CoordinationOutput | None = None,
     ) -> tuple[th.Tensor, CoordinationOutput]:
         """Q-values of whole episodes, from a zero GRU state.
 
@@ -281,10 +294,18 @@ class GraphQNetwork(nn.Module):
         :param last_actions: ``(B, T, N)`` long, the action before each step (-1 at t = 0)
         :param alive: ``(B, T, N)`` bool
         :param lengths: ``(B,)`` valid steps of each episode, to skip the padding (see :meth:`_recurrent_q`)
+        :param reuse: the coordination output of a copy of this network on the same batch (the online
+            network's, for the target network's pass): the messages are then computed alone
+            (:meth:`~sb3_graphmarl.nn.base.CoordinationModule.messages`, taking what that pass computed from
+            the batch alone), and the output holds no auxiliary loss and no diagnostics
         :return: ``(B, T, N, A)`` Q-values and the coordination output
         """
         features = self.coordination_features(obs, last_actions)
-        coordination = self.coordination(features, alive)
+        if reuse is None:
+            coordination = self.coordination(features, alive)
+        else:
+            messages = self.coordination.messages(features, alive, reuse.reusable)
+            coordination = CoordinationOutput(messages, obs.new_zeros(()))
         base = features if self.coordination_reads_agent_input else None
         q_values = self._recurrent_q(obs, last_actions, coordination.messages, lengths, base_inputs=base)
         return q_values, coordination
@@ -302,9 +323,8 @@ class GraphQNetwork(nn.Module):
         :return: ``(B, N, A)`` Q-values and the next GRU state
         """
         messages = self.coordination.step_messages(feature_history, alive_history)
-        inputs = self._with_messages(base_inputs, messages)[:, 0]
-        batch, n_agents, _ = inputs.shape
-        features = F.relu(self.input_layer(inputs)).reshape(batch * n_agents, self.hidden_dim)
+        batch, _, n_agents, _ = base_inputs.shape
+        features = self._input_features(None, None, messages, base_inputs).reshape(batch * n_agents, self.hidden_dim)
         # A single GRU cell step with the sequence GRU's weights: the same function, less overhead.
         rnn = self.rnn
         hidden = th.gru_cell(
