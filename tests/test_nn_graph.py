@@ -45,6 +45,20 @@ def test_masked_softmax_matches_softmax_over_the_allowed_entries_along_any_dim()
     assert th.allclose(grad, reference_grad, atol=1e-5)
 
 
+@pytest.mark.parametrize("dim", [-1, 1])
+def test_masked_softmax_backward_passes_gradcheck_and_refuses_a_second_order(dim):
+    """The hand-written backward, with a broadcast mask and a row where nothing is allowed."""
+    th.manual_seed(2)
+    scores = th.randn(3, 4, 5, dtype=th.double, requires_grad=True)
+    mask = th.rand(3, 1, 5) > 0.3
+    mask[0] = False
+    mask[1, 0, 0] = True
+    assert th.autograd.gradcheck(lambda x: masked_softmax(x, mask, dim=dim), (scores,))
+    (grad,) = th.autograd.grad(masked_softmax(scores, mask, dim=dim).pow(2).sum(), scores, create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable"):
+        grad.sum().backward()
+
+
 def test_attention_excludes_dead_agents():
     th.manual_seed(0)
     alive = th.tensor([[True, False, True, True], [False, False, False, False]])

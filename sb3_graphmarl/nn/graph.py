@@ -15,14 +15,17 @@ from typing import Callable
 
 import torch as th
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 
 def masked_softmax(scores: th.Tensor, mask: th.Tensor, dim: int = -1) -> th.Tensor:
     """Softmax over the allowed entries only; rows without an allowed entry become all zeros.
 
     Written with elementwise ops rather than ``th.softmax``, which is several times slower on CPU when
-    the normalised dimension is short (a handful of agents or entities). Values and gradients stay
-    finite for fully masked rows, and masked entries get neither weight nor gradient.
+    the normalised dimension is short (a handful of agents or entities), and with its own backward pass,
+    ``w * (g - sum(g * w))``, three passes where autograd would walk the forward's eight. Values and
+    gradients stay finite for fully masked rows, and masked entries get neither weight nor gradient.
+    Differentiable once (no gradient of the gradient).
 
     :param scores: attention logits
     :param mask: boolean tensor broadcastable to ``scores``, True where attending is allowed
@@ -31,16 +34,31 @@ def masked_softmax(scores: th.Tensor, mask: th.Tensor, dim: int = -1) -> th.Tens
     """
     if scores.shape[dim] == 0:  # nothing to attend to (``amax`` rejects an empty dimension)
         return scores * mask
-    keep = mask.to(scores.dtype)
-    limits = th.finfo(scores.dtype)
-    # The largest allowed score of each row (masked entries pushed to the lowest float first).
-    peak = (scores.detach() + (keep - 1.0) * limits.max).amax(dim=dim, keepdim=True)
-    # Allowed entries are <= 0 after the shift; masked ones are replaced by 0 before exp (they may be huge)
-    # and then weighted 0. A select, not a clamp at 0: from torch 2.14 clamp passes no gradient at its
-    # bound, which is exactly where each row's largest allowed score lies after the shift.
-    shifted = th.where(mask, scores - peak, th.zeros((), dtype=scores.dtype, device=scores.device))
-    weights = shifted.exp() * keep
-    return weights / weights.sum(dim=dim, keepdim=True).clamp(min=limits.tiny)
+    return _MaskedSoftmax.apply(scores, mask, dim)
+
+
+class _MaskedSoftmax(th.autograd.Function):
+    @staticmethod
+    def forward(ctx, scores: th.Tensor, mask: th.Tensor, dim: int) -> th.Tensor:
+        keep = mask.to(scores.dtype)
+        limits = th.finfo(scores.dtype)
+        # The largest allowed score of each row (masked entries pushed to the lowest float first).
+        peak = (scores + (keep - 1.0) * limits.max).amax(dim=dim, keepdim=True)
+        # Allowed entries are <= 0 after the shift; masked ones are replaced by 0 before exp (they may be
+        # huge) and then weighted 0.
+        weights = th.where(mask, scores - peak, th.zeros((), dtype=scores.dtype, device=scores.device))
+        weights = weights.exp_().mul_(keep)
+        weights = weights.div_(weights.sum(dim=dim, keepdim=True).clamp_(min=limits.tiny))
+        ctx.save_for_backward(weights)
+        ctx.dim = dim
+        return weights
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: th.Tensor) -> tuple[th.Tensor, None, None]:
+        (weights,) = ctx.saved_tensors
+        weighted = grad * weights
+        return weighted.sub_(weights * weighted.sum(dim=ctx.dim, keepdim=True)), None, None
 
 
 def attention_entropy(weights: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -140,8 +158,10 @@ class DenseGATv2Attention(nn.Module):
         :param mask: boolean ``(..., N, N)`` allowed neighbourhoods (shared by all heads)
         :return: ``(..., heads, N, N)`` attention weights
         """
-        # normalising over j in the computed layout is about twice as fast as after moving the heads
-        return masked_softmax(self._pair_scores(x), mask[..., None], dim=-2).movedim(-1, -3)
+        # Normalising over j in the computed layout is about twice as fast as after moving the heads; the
+        # weights are then laid out head-major once, for the per-head products that read them.
+        weights = masked_softmax(self._pair_scores(x), mask[..., None], dim=-2)
+        return weights.movedim(-1, -3).contiguous()
 
 
 class DenseGraphConv(nn.Module):
