@@ -32,7 +32,8 @@ class CoordinationOutput:
 
 
 class CoordinationModule(nn.Module):
-    """Base class: ``forward(obs, alive) -> CoordinationOutput``.
+    """Base class: ``forward(obs, alive) -> CoordinationOutput``; ``messages(obs, alive, reuse)`` for a target
+    network's pass (messages only, taking the online pass's ``reusable`` parts); ``step_messages`` for acting.
 
     :param obs_dim: per-agent observation length
     :param n_agents: number of agents N
