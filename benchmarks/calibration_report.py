@@ -7,8 +7,11 @@ going) and the training log beside it (``seed_<s>/<algo>/<env>.train.log``, or `
 wall time of each step count), and writes:
 
 * ``<out>.md`` / ``<out>.csv``: one row per run: profile, map, seed, steps reached, final and best test
-  win rate, first steps at 50% and 80% test wins, training wall time summed over sittings, env steps per
-  second over the whole run and over its last sitting (sittings may have shared the machine differently);
+  win rate, first steps at 50% and 80% test wins, the map's target
+  (:data:`~sb3_graphmarl.zoo.benchmark.CALIBRATION_TARGETS`), the first step at it and whether the final
+  test meets it (``met``; ``missed`` once the suite's budget is spent; ``open`` before), training wall time
+  summed over sittings, env steps per second over the whole run and over its last sitting (sittings may
+  have shared the machine differently);
 * ``<out>_curves.csv``: every evaluation of every run (steps, wall hours, test win rate, test return);
 * ``<out>_wall.png``: test win rate against wall time (hours), one curve per run, so profiles are compared
   at equal CPU time rather than at equal env steps.
@@ -28,7 +31,7 @@ import re
 import numpy as np
 import yaml
 
-from sb3_graphmarl.zoo.benchmark import first_step_at, open_train_log
+from sb3_graphmarl.zoo.benchmark import CALIBRATION_TARGETS, SUITES, first_step_at, open_train_log
 
 _TABLE_ROW = re.compile(r"\|\s+(time_elapsed|total_timesteps)\s+\|\s+([0-9.]+)")
 
@@ -85,6 +88,18 @@ def run_profile(run_folder: str) -> str:
     return " ".join([profile, *(f"{key}={value}" for key, value in sorted(env_kwargs.items()))])
 
 
+def target_columns(map_name: str, timesteps: np.ndarray, rates: np.ndarray) -> dict[str, object]:
+    """The map's calibration target, the first step at it and ``met`` / ``missed`` / ``open`` (blank: none)."""
+    target = CALIBRATION_TARGETS.get(map_name)
+    if target is None:
+        return dict(target="", steps_to_target="", target_met="")
+    if rates[-1] >= target:
+        verdict = "met"
+    else:
+        verdict = "missed" if timesteps[-1] >= SUITES["smac_calibration"].n_timesteps else "open"
+    return dict(target=target, steps_to_target=first_step_at(timesteps, rates, target), target_met=verdict)
+
+
 def collect(log_folders: list[str]) -> list[dict]:
     rows = []
     for log_folder in log_folders:
@@ -100,11 +115,13 @@ def collect(log_folders: list[str]) -> list[dict]:
             steps, seconds, last_rate = wall_clock(log) if log else (np.zeros(0), np.zeros(0), np.nan)
             hours = np.interp(timesteps, steps, seconds) / 3600 if steps.size else np.full(len(timesteps), np.nan)
             returns = data["results"].mean(axis=1)
+            map_name = env.replace("graphmarl-Combat-", "").replace("-v0", "")
             rows.append(dict(
-                profile=run_profile(run_folder), map=env.replace("graphmarl-Combat-", "").replace("-v0", ""),
+                profile=run_profile(run_folder), map=map_name,
                 seed=seed, steps=int(timesteps[-1]), final_win=round(float(rates[-1]), 3),
                 best_win=round(float(rates.max()), 3), steps_to_50=first_step_at(timesteps, rates, 0.5),
-                steps_to_80=first_step_at(timesteps, rates, 0.8), hours=round(float(hours[-1]), 2),
+                steps_to_80=first_step_at(timesteps, rates, 0.8),
+                **target_columns(map_name, timesteps, rates), hours=round(float(hours[-1]), 2),
                 env_steps_per_s=round(float(timesteps[-1] / (hours[-1] * 3600)), 1) if hours[-1] > 0 else "",
                 last_sitting_steps_per_s=round(last_rate, 1) if np.isfinite(last_rate) else "",
                 curve=(hours, rates),

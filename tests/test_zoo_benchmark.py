@@ -379,6 +379,17 @@ def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(
     assert recorded["env_steps_per_s"] == 5.0  # 200 steps in 40 s of training
 
 
+def test_the_calibration_report_judges_each_map_by_its_target():
+    report = _benchmark_script("calibration_report")
+    steps = np.array([1_000_000, 1_500_000, 2_000_000])
+    assert report.target_columns("2s3z", steps, np.array([0.5, 0.9, 0.95])) == dict(
+        target=0.9, steps_to_target=1_500_000, target_met="met")
+    assert report.target_columns("3s5z", steps, np.array([0.5, 0.85, 0.75]))["target_met"] == "missed"
+    assert report.target_columns("3s5z", steps[:2], np.array([0.5, 0.7])) == dict(
+        target=0.8, steps_to_target="", target_met="open")
+    assert report.target_columns("8m_vs_9m", steps, np.ones(3)) == dict(target="", steps_to_target="", target_met="")
+
+
 def test_the_calibration_report_names_a_run_by_its_profile_and_env_options(tmp_path):
     report = _benchmark_script("calibration_report")
     saved = tmp_path / "run_1" / "graphmarl-Combat-3s5z-v0"

@@ -245,6 +245,10 @@ def _g2acg_variant(name: str, heads: int, n_layers: int) -> Setting:
 #: (fixed, as in SMAC) so that a change of the env's default cannot change what a resumed run trains.
 COMBAT_TEST = ("--eval-freq", "20000", "--env-kwargs", "spawn_shuffle:False")
 
+#: The ``smac_calibration`` targets: the least final test win rate by the suite's 2M steps, per map (SMAC's QMIX
+#: curves approach 100% on 8m and 2s3z within 2M steps; pymarl's QMIX wins 3s5z at 2M). 8m_vs_9m has none.
+CALIBRATION_TARGETS: dict[str, float] = {"8m": 0.9, "2s3z": 0.9, "3s5z": 0.8}
+
 #: The test protocol of the MPE suites: 100 greedy episodes over 10 worlds every 20k team steps.
 MPE_TEST = ("--eval-freq", "20000", "--eval-episodes", "100", "--n-eval-envs", "10")
 
