@@ -2,9 +2,13 @@
 
 The task is the shipped one (50-step episodes that end on success, Hungarian-matched coverage) with one
 change for a CI budget: success needs every landmark matched within 0.2 instead of 0.1. A random team never
-gets there; the trained one does in most episodes after 100k team steps (about 3 minutes on one core).
-Seed 0 reaches 0.70 on torch 2.13 and 2.14 alike; with the attention gradient broken (a clamp that passes no
-gradient to each row's largest score, as torch 2.14's did) it stays near 0.25, so the 0.5 bar catches that.
+gets there; the trained one does in most episodes after 100k team steps (about 2 minutes on one core).
+With an entropy bonus of 0.01, seeds 0-5 end at 0.59-0.84 (mean 0.74), so the 0.4 bar holds with margin on
+any of them; without it the outcome was chaotic (seeds 0-2: 0.09-0.70, seed 0 moving from 0.70 to 0.09 with
+float rounding alone), and a bar that only some seeds clear tests the seed, not the learner. This test
+checks that the HGAT policy learns far beyond a random team; the attention's gradient is checked exactly
+in ``test_nn_graph.py`` (a clamp that passed no gradient to each row's largest score, as torch 2.14's did,
+still let seeds 0-2 reach 0.39-0.80 here, so no learning bar can stand in for that check).
 """
 
 from __future__ import annotations
@@ -61,7 +65,7 @@ def test_hgat_ppo_beats_a_random_team_on_cooperative_navigation(one_thread):
         n_epochs=5,
         learning_rate=1e-3,
         gamma=0.95,
-        ent_coef=0.0,
+        ent_coef=0.01,
         policy_kwargs={
             "features_extractor_kwargs": {"hidden_dim": 32, "n_heads": 2},
             "net_arch": {"pi": [64], "vf": [64]},
@@ -72,4 +76,4 @@ def test_hgat_ppo_beats_a_random_team_on_cooperative_navigation(one_thread):
     trained_rate = success_rate(lambda obs: model.predict(obs, deterministic=True)[0])
 
     assert random_rate <= 0.05, random_rate
-    assert trained_rate >= 0.5, (trained_rate, random_rate)
+    assert trained_rate >= 0.4, (trained_rate, random_rate)
