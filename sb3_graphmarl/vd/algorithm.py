@@ -6,8 +6,8 @@ One training step, top to bottom (:meth:`ValueDecomposition.train`):
 2. unroll the online agents over every valid step from a zero GRU state; gather the chosen actions' Q-values
    and mix them with the state into ``Q_tot(s_t, a_t)`` (on the existing transitions only);
 3. unroll the target agents (their coordination module takes what the online one computed from the batch
-   alone, e.g. a frozen divider's groups); pick the next actions (double-Q: the online argmax among the available
-   actions, otherwise the target's masked max) and mix them with the target mixer;
+   alone, e.g. a frozen divider's groups); pick the next actions (double-Q: the online argmax among the
+   available actions, otherwise the target's masked max) and mix them with the target mixer;
 4. build 1-step or TD(lambda) targets (a termination does not bootstrap; a time-limit truncation does
    only with ``time_limit_bootstrap=True``);
 5. minimise the masked mean squared TD error plus the coordination module's auxiliary loss, with

@@ -324,7 +324,8 @@ class GraphQNetwork(nn.Module):
         """
         messages = self.coordination.step_messages(feature_history, alive_history)
         batch, _, n_agents, _ = base_inputs.shape
-        features = self._input_features(None, None, messages, base_inputs).reshape(batch * n_agents, self.hidden_dim)
+        features = self._input_features(None, None, messages, base_inputs)
+        features = features.reshape(batch * n_agents, self.hidden_dim)
         # A single GRU cell step with the sequence GRU's weights: the same function, less overhead.
         rnn = self.rnn
         hidden = th.gru_cell(
