@@ -2,11 +2,14 @@
 rates and the probability of improvement between algorithms, with stratified-bootstrap 95% intervals.
 
 ``python benchmarks/vd_comparison_report.py LOG_FOLDER [LOG_FOLDER ...] --out benchmarks/results/g2acg_paper/report``
-reads every run under the folders (``[<setting>/]seed_<s>/<algo>/<env>_<k>/evaluations.npz``, finished or
-not: a run's score is the mean test win rate of its last ``--last`` evaluations, at the steps it reached)
-and writes ``<out>.md`` with
+reads the runs under the folders (``[<setting>/]seed_<s>/<algo>/<env>_<k>/evaluations.npz``, the newest
+``k`` of each; ``--algos`` and ``--maps`` keep some), finished or not: a run's score is the mean test win
+rate of its last ``--last`` evaluations, at the steps it reached (``--at-steps S`` scores every run at its
+evaluations up to ``S`` instead and leaves out the runs that have not reached it, so runs cut off at
+different points are compared at one budget). It writes ``<out>.md`` with
 
-* per algorithm (and setting, for an ablation grid): runs, IQM over all (map, seed) runs and its interval;
+* per algorithm (and setting, for an ablation grid: the folder's name; a run outside a setting folder is
+  the zoo's entry): runs, the steps they reached, IQM over all (map, seed) runs and its interval;
 * per pair of algorithms: the probability of improvement ``P(X > Y)``, the Mann-Whitney statistic averaged
   over the maps (ties count one half), and its interval.
 
@@ -59,31 +62,75 @@ def bootstrap(statistic, samples: list[dict[str, np.ndarray]], reps: int, seed: 
     return float(low), float(high)
 
 
-def collect(folders: list[str], last: int) -> dict[str, dict[str, np.ndarray]]:
-    """``{algorithm label: {map: final scores of its runs}}``; the label adds the setting folder, if any."""
+def newest_runs(folder: str) -> dict[tuple[str, ...], str]:
+    """``{(setting, seed folder, algo, env): run folder}`` of the newest run (highest ``_k``) of each under
+    ``folder``: an earlier attempt beside it (a run killed and trained again) is not counted twice."""
+    newest: dict[tuple[str, ...], tuple[int, str]] = {}
+    for path in glob.glob(os.path.join(folder, "**", "evaluations.npz"), recursive=True):
+        run = os.path.dirname(path)
+        parts = os.path.relpath(run, folder).split(os.sep)
+        if len(parts) < 3 or not parts[-3].startswith("seed_"):
+            continue  # a checkpoint's copy (``<run>/resume/``) or another layout
+        env, _, index = parts[-1].rpartition("_")
+        key = ("/".join(parts[:-3]), parts[-3], parts[-2], env)
+        if index.isdigit() and (key not in newest or int(index) > newest[key][0]):
+            newest[key] = (int(index), run)
+    return {key: run for key, (_, run) in newest.items()}
+
+
+def map_name(env_folder: str) -> str:
+    """``graphmarl-Combat-3s5z-v0`` -> ``3s5z``."""
+    return env_folder.replace("graphmarl-Combat-", "").replace("-v0", "")
+
+
+def collect(
+    folders: list[str],
+    last: int,
+    algos: list[str] | None = None,
+    maps: list[str] | None = None,
+    at_steps: int | None = None,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list[int]]]:
+    """``{algorithm label: {map: scores of its runs}}`` and ``{label: steps each run reached}``; the label
+    adds the setting folder, if any. ``at_steps``: score each run at its evaluations up to that step, and
+    leave out the runs that have not reached it."""
     scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    reached: dict[str, list[int]] = defaultdict(list)
     for folder in folders:
-        for path in sorted(glob.glob(os.path.join(folder, "**", "evaluations.npz"), recursive=True)):
-            run = os.path.dirname(path)
-            parts = os.path.relpath(run, folder).split(os.sep)
-            if len(parts) < 3 or not parts[-3].startswith("seed_"):
+        for (setting, _, algo, env), run in sorted(newest_runs(folder).items()):
+            name = map_name(env)
+            if (algos and algo not in algos) or (maps and name not in maps):
                 continue
-            setting = "/".join(parts[:-3])
-            algo = parts[-2] + (f" ({setting})" if setting else "")
-            env = os.path.basename(run).rpartition("_")[0].replace("graphmarl-Combat-", "").replace("-v0", "")
-            rates = np.load(path)["successes"].mean(axis=1)
-            scores[algo][env].append(float(rates[-last:].mean()))
-    return {algo: {env: np.asarray(v) for env, v in maps.items()} for algo, maps in scores.items()}
+            evaluations = np.load(os.path.join(run, "evaluations.npz"))
+            steps, rates = evaluations["timesteps"], evaluations["successes"].mean(axis=1)
+            if at_steps is not None:
+                if steps.size == 0 or steps[-1] < at_steps:
+                    continue
+                rates, steps = rates[steps <= at_steps], steps[steps <= at_steps]
+            if rates.size == 0:
+                continue
+            label = algo + (f" ({setting})" if setting else "")
+            scores[label][name].append(float(rates[-last:].mean()))
+            reached[label].append(int(steps[-1]))
+    return {label: {env: np.asarray(v) for env, v in maps_.items()} for label, maps_ in scores.items()}, dict(reached)
 
 
-def report(scores: dict[str, dict[str, np.ndarray]], reps: int, seed: int) -> str:
-    lines = ["| algorithm | runs (maps) | IQM of the final test win rate | 95% interval |", "|---|---|---|---|"]
+def report(
+    scores: dict[str, dict[str, np.ndarray]], reached: dict[str, list[int]], reps: int, seed: int
+) -> str:
+    lines = [
+        "| algorithm | runs (maps) | steps reached | IQM of the final test win rate | 95% interval |",
+        "|---|---|---|---|---|",
+    ]
     for algo in sorted(scores):
         maps = scores[algo]
         iqm = interquartile_mean(np.concatenate(list(maps.values())))
         low, high = bootstrap(lambda s: interquartile_mean(np.concatenate(list(s.values()))), [maps], reps, seed)
         runs = sum(len(v) for v in maps.values())
-        lines.append(f"| {algo} | {runs} ({', '.join(sorted(maps))}) | {iqm:.3f} | [{low:.3f}, {high:.3f}] |")
+        steps = sorted(reached[algo])
+        span = f"{steps[0]:,}" if steps[0] == steps[-1] else f"{steps[0]:,}–{steps[-1]:,}"
+        lines.append(
+            f"| {algo} | {runs} ({', '.join(sorted(maps))}) | {span} | {iqm:.3f} | [{low:.3f}, {high:.3f}] |"
+        )
     lines += ["", "| X | Y | P(X > Y) | 95% interval |", "|---|---|---|---|"]
     for x, y in itertools.permutations(sorted(scores), 2):
         if x > y:
@@ -101,11 +148,16 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=5, help="evaluations averaged into a run's score")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--algos", nargs="+", help="keep these algorithms (all by default)")
+    parser.add_argument("--maps", nargs="+", help="keep these maps, e.g. 8m_vs_9m (all by default)")
+    parser.add_argument("--at-steps", type=int, help="score every run at this step (runs short of it left out)")
     args = parser.parse_args()
-    scores = collect(args.log_folders, args.last)
+    if args.last < 1:
+        parser.error(f"--last must be at least 1, got {args.last}")
+    scores, reached = collect(args.log_folders, args.last, args.algos, args.maps, args.at_steps)
     if not scores:
-        raise SystemExit(f"no runs with evaluations under {args.log_folders}")
-    text = report(scores, args.reps, args.seed)
+        raise SystemExit(f"no runs with evaluations under {args.log_folders} (after --algos/--maps/--at-steps)")
+    text = report(scores, reached, args.reps, args.seed)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.md", "w") as handle:
         handle.write(text)

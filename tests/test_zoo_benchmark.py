@@ -3,6 +3,7 @@ failed cells retried, runs recorded before the study, and bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -416,21 +417,52 @@ def test_the_comparison_statistics_match_their_definitions():
     assert 0.0 <= low <= 3.5 / 4 <= high <= 1.0
 
 
+def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(tmp_path):
+    stats = _benchmark_script("vd_comparison_report")
+
+    def run(path, rates):
+        (tmp_path / path).mkdir(parents=True)
+        wins = np.array([[1.0] * round(4 * r) + [0.0] * (4 - round(4 * r)) for r in rates])
+        np.savez(tmp_path / path / "evaluations.npz", timesteps=100 * np.arange(1, len(rates) + 1), successes=wins)
+
+    run("seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_1", [0.0, 0.0])  # an attempt trained again as _2
+    run("seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_2", [0.25, 0.5, 1.0])
+    run("seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_2/resume", [0.0])  # its checkpoint's copy
+    run("seed_1/g2acg/graphmarl-Combat-8m_vs_9m-v0_1", [0.5])  # cut off at 100 steps
+    run("heads1/seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_1", [0.75, 0.75])
+    run("seed_0/qmix/graphmarl-Combat-3s5z-v0_1", [1.0, 1.0])
+    scores, reached = stats.collect([str(tmp_path)], last=1)
+    assert set(scores) == {"g2acg", "g2acg (heads1)", "qmix"}
+    np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [1.0, 0.5])
+    assert reached["g2acg"] == [300, 100] and reached["qmix"] == [200]
+    scores, reached = stats.collect([str(tmp_path)], last=2, algos=["g2acg"], maps=["8m_vs_9m"], at_steps=200)
+    np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [0.375])  # seed 1 has not reached 200
+    assert set(scores) == {"g2acg", "g2acg (heads1)"} and reached["g2acg"] == [200]
+    assert "| g2acg | 1 (8m_vs_9m) | 200 |" in stats.report(scores, reached, reps=50, seed=0)
+
+
 def test_the_g2acg_ablation_changes_one_option_of_the_zoo_entry():
     from sb3_graphmarl.zoo.config import evaluate_kwargs_string, load_hyperparams_file
 
     entry = load_hyperparams_file(str(REPO / "zoo" / "g2acg.yml"))["graphmarl/Combat-8m_vs_9m-v0"]
     zoo_options = evaluate_kwargs_string(entry["policy_kwargs"])["coordination_kwargs"]
-    variants = {}
-    for cell in benchmark.grid_cells(SUITES["g2acg_ablation"], "logs"):
-        value = cell.command[cell.command.index("-params") + 1]
-        key, _, text = value.partition(":")
-        assert key == "policy_kwargs"
-        variants[cell.setting] = evaluate_kwargs_string(text)["coordination_kwargs"]
-    assert variants["heads8"] == zoo_options  # the paper's best setting is the zoo's
+    one_seed = dict(envs=("graphmarl/Combat-8m_vs_9m-v0",), seeds=(0,))
+    cells = benchmark.grid_cells(dataclasses.replace(SUITES["g2acg_ablation"], **one_seed), "logs")
+    (paper_cell,) = [cell for cell in cells if cell.setting == ""]
+    # The paper's best setting is the zoo's entry, run as g2acg_paper's G2ACG cell on the map (so taken from it).
+    assert "-params" not in paper_cell.command
+    assert paper_cell in benchmark.grid_cells(dataclasses.replace(SUITES["g2acg_paper"], **one_seed), "logs")
+    variants = {"": zoo_options}
+    for cell in cells:
+        if cell.setting:
+            value = cell.command[cell.command.index("-params") + 1]
+            key, _, text = value.partition(":")
+            assert key == "policy_kwargs"
+            variants[cell.setting] = evaluate_kwargs_string(text)["coordination_kwargs"]
+    assert set(zoo_options) == set(variants["heads1"])
     for name, options in variants.items():
         changed = {k for k in zoo_options if options[k] != zoo_options[k]}
-        assert changed <= {"heads", "n_layers"} and len(changed) <= 1, (name, changed)
+        assert changed <= {"heads", "n_layers"} and len(changed) == (1 if name else 0), (name, changed)
     assert {options["heads"] for options in variants.values()} == {1, 8}
     assert {options["n_layers"] for options in variants.values()} == {1, 2, 3, 4}
 

@@ -226,14 +226,13 @@ def _plateau_factor(name: str, params: tuple[str, ...]) -> Setting:
 
 #: The G2ACG paper's ablations (heads at message coefficient 0.5; propagation layers), each a variant of the
 #: zoo's g2acg entry (8 heads, coefficient 0.5, 2 layers): its coordination options with one of them changed.
+#: The entry itself is the ablation's unnamed setting, so its runs are ``g2acg_paper``'s G2ACG runs on the
+#: map (same command, same folder), taken from them when both suites run on one log folder.
 G2ACG_COORDINATION = (
     "mode='official', n_groups=2, window=10, embed_dim=10, edge_threshold=0.5, group_loss_weight=0.01, "
     "message_coef=0.5"
 )
-G2ACG_ABLATION = {
-    **{f"heads{h}": (h, 2) for h in (1, 8)},
-    **{f"layers{n}": (8, n) for n in (1, 3, 4)},  # layers2 is heads8
-}
+G2ACG_ABLATION = {"heads1": (1, 2), **{f"layers{n}": (8, n) for n in (1, 3, 4)}}
 
 
 def _g2acg_variant(name: str, heads: int, n_layers: int) -> Setting:
@@ -278,7 +277,7 @@ SUITES: dict[str, Suite] = {
     ),
     "g2acg_ablation": Suite(
         ("g2acg",), _combat("8m_vs_9m"), (0, 1, 2), 2_000_000, checkpoint_every=100_000, train_args=COMBAT_TEST,
-        settings=tuple(_g2acg_variant(name, *options) for name, options in G2ACG_ABLATION.items()),
+        settings=(Setting(), *(_g2acg_variant(name, *options) for name, options in G2ACG_ABLATION.items())),
     ),
     "mpe_tasks": Suite(
         MPE_ALGOS, tuple(f"graphmarl/{task}-v0" for task in MPE_TASKS), (0, 1, 2), 100_000,
