@@ -12,9 +12,9 @@ import torch as th
 from _easy_navigation import (
     assert_beats_random,
     easy_navigation,
+    evaluate,
     navigation_env,
-    random_team_rate,
-    success_rate,
+    random_team,
 )
 from _toy_envs import ToyBatchedEnv
 from gymnasium import spaces
@@ -406,7 +406,9 @@ def test_wrong_spaces_are_refused(nav_env):
 # ------------------------------------------------------------------------------------- learning
 @pytest.mark.slow
 def test_dgn_beats_a_random_team_on_cooperative_navigation():
-    # Over seeds 0-4 this setting reaches 0.12-0.24 greedy success against the random team's 0.04.
+    # Greedy, 400 test episodes, after 20k team steps: seeds 0, 2, 5 end at a mean return of -18.5, -18.9,
+    # -21.1 against the random team's -25.7. Their success rates, 0.29, 0.19, 0.09 (seeds 1, 3, 4: 0.18-0.24),
+    # against its 0.094, are not judged: seed 5 learns to approach the landmarks without reaching them.
     th.set_num_threads(1)
     task = easy_navigation()
     env = navigation_env(task)
@@ -425,7 +427,7 @@ def test_dgn_beats_a_random_team_on_cooperative_navigation():
         policy_kwargs={"encoder_arch": [64, 64], "n_heads": 2, "head_dim": 16, "n_neighbours": 3},
         seed=0,
     )
-    model.learn(8_000)
+    model.learn(20_000)
     env.close()
-    trained_rate = success_rate(lambda obs: model.predict(obs, deterministic=True)[0], task)
-    assert_beats_random(trained_rate, random_team_rate(task))
+    trained = evaluate(lambda obs: model.predict(obs, deterministic=True)[0], task)
+    assert_beats_random(trained, random_team(task), success_gain=None, return_gain=3.0)

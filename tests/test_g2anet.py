@@ -12,9 +12,9 @@ import torch as th
 from _easy_navigation import (
     assert_beats_random,
     easy_navigation,
+    evaluate,
     navigation_env,
-    random_team_rate,
-    success_rate,
+    random_team,
 )
 from _toy_envs import ToyBatchedEnv
 from gymnasium import spaces
@@ -299,6 +299,8 @@ def test_another_algorithms_file_is_refused(flat_env, tmp_path):
 # ---------------------------------------------------------------------------------------- learning
 @pytest.mark.slow
 def test_g2anet_beats_a_random_team_on_cooperative_navigation():
+    # Over seeds 0-5 this setting ends at 0.33-0.36 success (sampled actions, 400 episodes) and a mean
+    # return of -19.3 to -18.5, against the random team's 0.094 and -25.7.
     th.set_num_threads(1)
     task = easy_navigation(graph_obs=False)
     env = navigation_env(task)
@@ -317,7 +319,7 @@ def test_g2anet_beats_a_random_team_on_cooperative_navigation():
         policy_kwargs=SMALL_POLICY,
         seed=0,
     )
-    model.learn(8_000)
+    model.learn(16_000)
     env.close()
-    trained_rate = success_rate(lambda obs: model.predict(obs, deterministic=False)[0], task)
-    assert_beats_random(trained_rate, random_team_rate(task))
+    trained = evaluate(lambda obs: model.predict(obs, deterministic=False)[0], task)
+    assert_beats_random(trained, random_team(task), success_gain=0.15, return_gain=4.0)

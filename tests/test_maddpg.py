@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 import torch.nn.functional as F
-from _easy_navigation import easy_navigation, navigation_env, random_team_rate, success_rate
+from _easy_navigation import easy_navigation, evaluate, navigation_env, random_team
 from _toy_envs import ToyBatchedEnv
 from torch import nn
 
@@ -311,7 +311,7 @@ def test_nan_observations_are_refused(nav_env):
 def test_maddpg_beats_a_random_team_on_cooperative_navigation():
     th.set_num_threads(1)
     task = easy_navigation(n_agents=2)
-    random_rate = random_team_rate(task)
+    random_rate, _ = random_team(task)
     for seed in (0, 1):  # margins of 0.4 on each of three seeds when this was written
         env = navigation_env(task, seed=seed)
         model = MADDPG(
@@ -325,6 +325,6 @@ def test_maddpg_beats_a_random_team_on_cooperative_navigation():
             seed=seed,
         )
         model.learn(8_000)
-        trained_rate = success_rate(lambda obs, model=model: model.predict(obs, deterministic=True)[0], task)
+        trained_rate, _ = evaluate(lambda obs, model=model: model.predict(obs, deterministic=True)[0], task)
         env.close()
         assert trained_rate >= random_rate + 0.25, (seed, trained_rate, random_rate)
