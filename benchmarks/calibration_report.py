@@ -6,12 +6,12 @@ going) and the training log beside it (``seed_<s>/<algo>/<env>.train.log``, or `
 ``benchmark --record`` folder, whose logger tables give the
 wall time of each step count), and writes:
 
-* ``<out>.md`` / ``<out>.csv``: one row per run: profile, map, seed, steps reached, final and best test
-  win rate, first steps at 50% and 80% test wins, the map's target
+* ``<out>.md`` / ``<out>.csv``: one row per run: algorithm, profile, map, seed, steps reached, final and
+  best test win rate, first steps at 50% and 80% test wins, the map's target
   (:data:`~sb3_graphmarl.zoo.benchmark.CALIBRATION_TARGETS`), the first step at it and whether the final
   test meets it (``met``; ``missed`` once the suite's budget is spent; ``open`` before), training wall time
-  summed over sittings, env steps per second over the whole run and over its last sitting (sittings may
-  have shared the machine differently);
+  summed over sittings, env steps per second over the whole run and over its last sitting (sittings may have
+  shared the machine differently);
 * ``<out>_curves.csv``: every evaluation of every run (steps, wall hours, test win rate, test return);
 * ``<out>_wall.png``: test win rate against wall time (hours), one curve per run, so profiles are compared
   at equal CPU time rather than at equal env steps.
@@ -117,7 +117,7 @@ def collect(log_folders: list[str]) -> list[dict]:
             returns = data["results"].mean(axis=1)
             map_name = env.replace("graphmarl-Combat-", "").replace("-v0", "")
             rows.append(dict(
-                profile=run_profile(run_folder), map=map_name,
+                algo=run_folder.split(os.sep)[-2], profile=run_profile(run_folder), map=map_name,
                 seed=seed, steps=int(timesteps[-1]), final_win=round(float(rates[-1]), 3),
                 best_win=round(float(rates.max()), 3), steps_to_50=first_step_at(timesteps, rates, 0.5),
                 steps_to_80=first_step_at(timesteps, rates, 0.8),
@@ -144,10 +144,10 @@ def write(rows: list[dict], out: str) -> None:
         writer.writerows(rows)
     with open(f"{out}_curves.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["profile", "map", "seed", "timesteps", "hours", "test_win_rate", "test_return"])
+        writer.writerow(["algo", "profile", "map", "seed", "timesteps", "hours", "test_win_rate", "test_return"])
         for row in rows:
             for evaluation in row["evaluations"]:
-                writer.writerow([row["profile"], row["map"], row["seed"], *evaluation])
+                writer.writerow([row["algo"], row["profile"], row["map"], row["seed"], *evaluation])
     with open(f"{out}.md", "w") as handle:
         handle.write("| " + " | ".join(columns) + " |\n|" + "---|" * len(columns) + "\n")
         for row in rows:
@@ -155,7 +155,7 @@ def write(rows: list[dict], out: str) -> None:
     figure, axis = plt.subplots(figsize=(7, 4))
     for row in rows:
         hours, rates = row["curve"]
-        axis.plot(hours, rates, label=f"{row['map']} {row['profile']} seed {row['seed']}")
+        axis.plot(hours, rates, label=f"{row['algo']} {row['map']} {row['profile']} seed {row['seed']}")
     axis.set(xlabel="wall time (h, one core)", ylabel="test win rate (32 greedy battles)", ylim=(0, 1))
     axis.legend(fontsize=8)
     figure.tight_layout()

@@ -11,7 +11,9 @@ different points are compared at one budget). It writes ``<out>.md`` with
 * per algorithm (and setting, for an ablation grid: the folder's name; a run outside a setting folder is
   the zoo's entry): runs, the steps they reached, IQM over all (map, seed) runs and its interval;
 * per pair of algorithms: the probability of improvement ``P(X > Y)``, the Mann-Whitney statistic averaged
-  over the maps (ties count one half), and its interval.
+  over the maps (ties count one half), and its interval;
+
+and ``<out>_curves.png``, the test win rate curves per map (the mean over seeds and each run).
 
 Intervals resample the seeds within each map (the stratified bootstrap of Agarwal et al., 2021,
 *Deep RL at the edge of the statistical precipice*), ``--reps`` times, seeded.
@@ -24,6 +26,7 @@ import glob
 import itertools
 import os
 from collections import defaultdict
+from typing import NamedTuple
 
 import numpy as np
 
@@ -83,18 +86,25 @@ def map_name(env_folder: str) -> str:
     return env_folder.replace("graphmarl-Combat-", "").replace("-v0", "")
 
 
-def collect(
+class Run(NamedTuple):
+    """One run's test curve: its label (algorithm, and setting for an ablation grid), map, evaluation steps
+    and test win rates."""
+
+    label: str
+    map: str
+    steps: np.ndarray
+    rates: np.ndarray
+
+
+def load_runs(
     folders: list[str],
-    last: int,
     algos: list[str] | None = None,
     maps: list[str] | None = None,
     at_steps: int | None = None,
-) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list[int]]]:
-    """``{algorithm label: {map: scores of its runs}}`` and ``{label: steps each run reached}``; the label
-    adds the setting folder, if any. ``at_steps``: score each run at its evaluations up to that step, and
-    leave out the runs that have not reached it."""
-    scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    reached: dict[str, list[int]] = defaultdict(list)
+) -> list[Run]:
+    """The newest run of each cell under ``folders`` (of ``algos`` on ``maps`` if given); ``at_steps``: each
+    run's evaluations up to that step, and none of the runs that have not reached it."""
+    runs = []
     for folder in folders:
         for (setting, _, algo, env), run in sorted(newest_runs(folder).items()):
             name = map_name(env)
@@ -106,12 +116,53 @@ def collect(
                 if steps.size == 0 or steps[-1] < at_steps:
                     continue
                 rates, steps = rates[steps <= at_steps], steps[steps <= at_steps]
-            if rates.size == 0:
-                continue
-            label = algo + (f" ({setting})" if setting else "")
-            scores[label][name].append(float(rates[-last:].mean()))
-            reached[label].append(int(steps[-1]))
+            if rates.size:
+                runs.append(Run(algo + (f" ({setting})" if setting else ""), name, steps, rates))
+    return runs
+
+
+def collect(
+    folders: list[str],
+    last: int,
+    algos: list[str] | None = None,
+    maps: list[str] | None = None,
+    at_steps: int | None = None,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list[int]]]:
+    """``{label: {map: scores of its runs}}`` (a run's score: the mean of its last ``last`` test win rates)
+    and ``{label: steps each run reached}``, of the runs of :func:`load_runs`."""
+    scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    reached: dict[str, list[int]] = defaultdict(list)
+    for run in load_runs(folders, algos, maps, at_steps):
+        scores[run.label][run.map].append(float(run.rates[-last:].mean()))
+        reached[run.label].append(int(run.steps[-1]))
     return {label: {env: np.asarray(v) for env, v in maps_.items()} for label, maps_ in scores.items()}, dict(reached)
+
+
+def plot_curves(runs: list[Run], out: str) -> None:
+    """``<out>_curves.png``: test win rate against env steps, one panel per map, per label the mean over its
+    runs (at the steps all of them reached) and each run thin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = sorted({run.map for run in runs})
+    figure, axes = plt.subplots(1, len(names), figsize=(5 * len(names), 3.6), squeeze=False)
+    colours = {label: f"C{k}" for k, label in enumerate(sorted({run.label for run in runs}))}
+    for axis, name in zip(axes[0], names):
+        for label, colour in colours.items():
+            mine = [run for run in runs if run.map == name and run.label == label]
+            if not mine:
+                continue
+            for run in mine:
+                axis.plot(run.steps / 1e6, run.rates, color=colour, alpha=0.3, linewidth=0.8)
+            common = min(len(run.steps) for run in mine)
+            mean = np.mean([run.rates[:common] for run in mine], axis=0)
+            axis.plot(mine[0].steps[:common] / 1e6, mean, color=colour, label=f"{label} ({len(mine)})")
+        axis.set(title=name, xlabel="env steps (M)", ylabel="test win rate", ylim=(-0.02, 1.02))
+        axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(f"{out}_curves.png", dpi=110)
 
 
 def report(
@@ -157,6 +208,7 @@ def main() -> None:
     scores, reached = collect(args.log_folders, args.last, args.algos, args.maps, args.at_steps)
     if not scores:
         raise SystemExit(f"no runs with evaluations under {args.log_folders} (after --algos/--maps/--at-steps)")
+    plot_curves(load_runs(args.log_folders, args.algos, args.maps, args.at_steps), args.out)
     text = report(scores, reached, args.reps, args.seed)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.md", "w") as handle:
