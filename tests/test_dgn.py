@@ -406,9 +406,9 @@ def test_wrong_spaces_are_refused(nav_env):
 # ------------------------------------------------------------------------------------- learning
 @pytest.mark.slow
 def test_dgn_beats_a_random_team_on_cooperative_navigation():
-    # Greedy, 400 test episodes, after 20k team steps: seeds 0, 2, 5 end at a mean return of -18.5, -18.9,
-    # -21.1 against the random team's -25.7. Their success rates, 0.29, 0.19, 0.09 (seeds 1, 3, 4: 0.18-0.24),
-    # against its 0.094, are not judged: seed 5 learns to approach the landmarks without reaching them.
+    # Greedy, 400 test episodes, after 20k team steps: seeds 0-5 end at a mean return of -18.5 to -19.2
+    # (seed 5: -21.1) against the random team's -25.7. Their success rates, 0.18-0.29 (seed 5: 0.09), against
+    # its 0.094, are not judged: seed 5 learns to approach the landmarks without reaching them.
     th.set_num_threads(1)
     task = easy_navigation()
     env = navigation_env(task)
