@@ -362,15 +362,24 @@ def test_the_target_pass_given_the_online_pass_gives_the_target_networks_own_q_v
     assert output.stats == {} and float(output.aux_loss) == 0.0  # a target pass computes messages alone
 
 
-def test_the_agent_input_layer_reads_the_inputs_and_the_messages_concatenated() -> None:
-    """The input layer, applied as two products, is ``input_layer([obs, last action, id, message])``: the
-    weight's leading columns read the base inputs, its last ones the message."""
-    net = small_model(G2ACG, policy_kwargs=dict(coordination_kwargs=dict(window=2))).q_net
+@pytest.mark.parametrize("last_action, agent_id", [(True, True), (True, False), (False, True)])
+def test_the_agent_input_layer_reads_the_inputs_and_the_messages_concatenated(last_action, agent_id) -> None:
+    """The input layer, applied part by part (with or without the base inputs built), is
+    ``input_layer([obs, last action one-hot, id one-hot, message])``, no previous action (-1) reading zeros:
+    a slip in a column offset, the action table's padding row or the id columns would show here."""
+    kwargs = dict(coordination_kwargs=dict(window=2), obs_last_action=last_action, obs_agent_id=agent_id)
+    net = small_model(G2ACG, policy_kwargs=kwargs).q_net
     gen = th.Generator().manual_seed(0)
-    base = th.randn(2, 3, net.n_agents, net.base_input_dim, generator=gen)
+    obs = th.randn(2, 3, net.n_agents, net.obs_dim, generator=gen)
+    last_actions = th.randint(-1, net.n_actions, (2, 3, net.n_agents), generator=gen)
+    last_actions[0, 0] = -1
     messages = th.randn(2, 3, net.n_agents, net.coordination.message_dim, generator=gen)
+    with th.no_grad():
+        net.input_layer.weight.normal_(generator=gen)  # no column may pass for another by being small
+    base = net.base_inputs(obs, last_actions)
     expected = th.relu(net.input_layer(th.cat([base, messages], dim=-1)))
-    th.testing.assert_close(net._input_features(None, None, messages, base), expected)
+    th.testing.assert_close(net._input_features(obs, last_actions, messages, None), expected)
+    th.testing.assert_close(net._input_features(obs, last_actions, messages, base), expected)
 
 
 # ------------------------------------------------------------------------------- recurrent acting

@@ -447,12 +447,21 @@ class ValueDecomposition(JointOffPolicyAlgorithm):
         last_actions = th.cat([start, batch.actions], dim=1)
         # Observations per episode: its transitions plus the last observation.
         n_observations = batch.filled.sum(1).long() + 1
-        q_values, coordination = self.q_net(batch.obs, last_actions, batch.alive, lengths=n_observations)
+        # The coordination module's inputs depend on the batch alone: built once for both networks.
+        features = self.q_net.coordination_features(batch.obs, last_actions)
+        q_values, coordination = self.q_net(
+            batch.obs, last_actions, batch.alive, lengths=n_observations, features=features
+        )
         chosen = q_values[:, :-1].gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
         q_total = mix_transitions(self.mixer, chosen, batch.state[:, :-1], batch.filled)
         with th.no_grad():
             target_q_values, _ = self.q_net_target(
-                batch.obs, last_actions, batch.alive, lengths=n_observations, reuse=coordination
+                batch.obs,
+                last_actions,
+                batch.alive,
+                lengths=n_observations,
+                reuse=coordination,
+                features=features,
             )
             next_agent_values = self._next_agent_values(
                 q_values[:, 1:].detach(), target_q_values[:, 1:], batch.action_mask[:, 1:]

@@ -193,14 +193,10 @@ class GraphQNetwork(nn.Module):
             parts.append(one_hot_or_zero(last_actions, self.n_actions))
         return with_agent_ids(parts, self.n_agents if self.obs_agent_id else 0)
 
-    def coordination_features(
-        self, obs: th.Tensor, last_actions: th.Tensor, base_inputs: th.Tensor | None = None
-    ) -> th.Tensor:
+    def coordination_features(self, obs: th.Tensor, last_actions: th.Tensor) -> th.Tensor:
         """What the coordination module reads (see ``coordination_input``; the bare observations for a
-        module that does not read its input). ``base_inputs``: ``base_inputs(obs, last_actions)`` if built."""
-        if not self.coordination_reads_agent_input:
-            return obs
-        return self.base_inputs(obs, last_actions) if base_inputs is None else base_inputs
+        module that does not read its input)."""
+        return self.base_inputs(obs, last_actions) if self.coordination_reads_agent_input else obs
 
     def _recurrent_q(
         self,
@@ -216,12 +212,13 @@ class GraphQNetwork(nn.Module):
         in a batch of episodes of mixed lengths is most of the work: the episodes, longest first (as the
         replay samples them; else they are gathered in that order), are run in a few spans of steps
         (:func:`length_spans`), each over the episodes still going at its first step, the GRU state
-        carried from span to span. The agent inputs are built span by span, for those episodes only.
+        carried from span to span. The agent inputs are read span by span, for those episodes only.
         The valid steps get the Q-values of the padded run (up to float order); padded steps get
         ``q_head(0)``. Unlike packing (one sequence batch per step), each span is one dense GRU call,
         whose backward pass is fast on the CPU too.
 
-        :param base_inputs: ``base_inputs(obs, last_actions)`` where already built (None: built here)
+        :param base_inputs: ``base_inputs(obs, last_actions)`` where already built (None: the input layer
+            reads the observations and last actions part by part, see :meth:`_input_features`)
         """
         parts = [obs, last_actions, messages, base_inputs]
         if lengths is None:
@@ -251,21 +248,34 @@ class GraphQNetwork(nn.Module):
 
     def _input_features(
         self,
-        obs: th.Tensor | None,
-        last_actions: th.Tensor | None,
+        obs: th.Tensor,
+        last_actions: th.Tensor,
         messages: th.Tensor,
         base_inputs: th.Tensor | None,
     ) -> th.Tensor:
         """``ReLU(input_layer([obs, last action, agent id, message]))`` of some episodes' steps.
 
-        The layer is applied as one product on the base inputs plus one on the messages rather than on their
-        concatenation: the inputs are not copied, and the backward pass forms the messages' gradient alone
-        (the base inputs need none). ``base_inputs``: ``base_inputs(obs, last_actions)`` if built.
+        The layer is applied part by part rather than to the concatenation, which is never built here (a
+        batch of episodes' inputs is large, and the one-hot parts are mostly zeros): a product on the
+        observations, the last action's weight column (none before the first action), the agent id's
+        column as a per-agent bias, and a product on the messages, whose gradient the backward pass then
+        forms alone. ``base_inputs``: ``base_inputs(obs, last_actions)`` where built anyway (the input of a
+        coordination module that reads it), then read in one product.
         """
-        if base_inputs is None:
-            base_inputs = self.base_inputs(obs, last_actions)
-        weight = self.input_layer.weight
-        features = F.linear(base_inputs, weight[:, : self.base_input_dim], self.input_layer.bias)
+        weight, bias = self.input_layer.weight, self.input_layer.bias
+        if base_inputs is not None:
+            features = F.linear(base_inputs, weight[:, : self.base_input_dim], bias)
+        else:
+            features = F.linear(obs, weight[:, : self.obs_dim], bias)
+            column = self.obs_dim
+            if self.obs_last_action:
+                actions = weight[:, column : column + self.n_actions].t()
+                # row 0 for "no previous action" (-1): zero, as its one-hot encoding
+                table = th.cat([actions.new_zeros(1, self.hidden_dim), actions])
+                features = features + F.embedding(last_actions + 1, table)
+                column += self.n_actions
+            if self.obs_agent_id:
+                features = features + weight[:, column : column + self.n_agents].t()
         if messages.shape[-1]:
             features = features + F.linear(messages, weight[:, self.base_input_dim :])
         return F.relu(features)
@@ -287,6 +297,7 @@ class GraphQNetwork(nn.Module):
         alive: th.Tensor,
         lengths: th.Tensor | None = None,
         reuse: CoordinationOutput | None = None,
+        features: th.Tensor | None = None,
     ) -> tuple[th.Tensor, CoordinationOutput]:
         """Q-values of whole episodes, from a zero GRU state.
 
@@ -298,9 +309,12 @@ class GraphQNetwork(nn.Module):
             network's, for the target network's pass): the messages are then computed alone
             (:meth:`~sb3_graphmarl.nn.base.CoordinationModule.messages`, taking what that pass computed from
             the batch alone), and the output holds no auxiliary loss and no diagnostics
+        :param features: ``coordination_features(obs, last_actions)`` where already built (they depend on
+            the batch alone, so one build serves the online and the target network)
         :return: ``(B, T, N, A)`` Q-values and the coordination output
         """
-        features = self.coordination_features(obs, last_actions)
+        if features is None:
+            features = self.coordination_features(obs, last_actions)
         if reuse is None:
             coordination = self.coordination(features, alive)
         else:
@@ -311,11 +325,17 @@ class GraphQNetwork(nn.Module):
         return q_values, coordination
 
     def step(
-        self, base_inputs: th.Tensor, feature_history: th.Tensor, alive_history: th.Tensor, hidden: th.Tensor
+        self,
+        obs: th.Tensor,
+        last_actions: th.Tensor,
+        feature_history: th.Tensor,
+        alive_history: th.Tensor,
+        hidden: th.Tensor,
     ) -> tuple[th.Tensor, th.Tensor]:
         """Q-values of one step from the carried state.
 
-        :param base_inputs: ``(B, 1, N, base_input_dim)`` this step's ``[obs, last action, agent id]``
+        :param obs: ``(B, 1, N, obs_dim)`` this step's observations
+        :param last_actions: ``(B, 1, N)`` the actions before it (-1 at an episode start)
         :param feature_history: ``(B, L, N, coordination_dim)`` the module's inputs of the last
             ``L = history_len`` steps, this step last (zeros before the episode start)
         :param alive_history: ``(B, L, N)`` (False before the episode start)
@@ -323,8 +343,9 @@ class GraphQNetwork(nn.Module):
         :return: ``(B, N, A)`` Q-values and the next GRU state
         """
         messages = self.coordination.step_messages(feature_history, alive_history)
-        batch, _, n_agents, _ = base_inputs.shape
-        features = self._input_features(None, None, messages, base_inputs)
+        batch, _, n_agents, _ = obs.shape
+        base = feature_history[:, -1:] if self.coordination_reads_agent_input else None
+        features = self._input_features(obs, last_actions, messages, base)
         features = features.reshape(batch * n_agents, self.hidden_dim)
         # A single GRU cell step with the sequence GRU's weights: the same function, less overhead.
         rnn = self.rnn
@@ -564,11 +585,10 @@ class GraphPolicy(BasePolicy):
         """
         obs = obs[:, None]
         last_action = state.last_action[:, None]
-        base = self.q_net.base_inputs(obs, last_action)
-        features = self.q_net.coordination_features(obs, last_action, base_inputs=base)
+        features = self.q_net.coordination_features(obs, last_action)
         feature_history = th.cat([state.feature_history[:, 1:], features], dim=1)
         alive_history = th.cat([state.alive_history[:, 1:], alive[:, None]], dim=1)
-        q_values, hidden = self.q_net.step(base, feature_history, alive_history, state.hidden)
+        q_values, hidden = self.q_net.step(obs, last_action, feature_history, alive_history, state.hidden)
         return q_values, GraphPolicyState(hidden, state.last_action, feature_history, alive_history)
 
     def greedy_step(
