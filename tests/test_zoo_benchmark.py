@@ -212,9 +212,12 @@ def test_runs_recorded_before_the_study_are_taken_and_cut_off_runs_resumed(tmp_p
     monkeypatch.chdir(tmp_path)
     now = benchmark.replace(SUITES["smac_calibration"], envs=benchmark._combat("2s3z", "8m"), seeds=(0,))
     train_args = ["--num-threads", "1"]  # what --jobs 2 sets on two cores
-    with pytest.warns(UserWarning, match="finished with another command"):
+    with pytest.warns(UserWarning, match="finished with another command") as caught:
         assert suite_status(now, "logs/smac_calibration", train_args)[0]["state"] == "not started"
+    assert not any("only the torch threads differ" in str(w.message) for w in caught)  # the env differs
     suite = benchmark.replace(now, train_args=("--eval-freq", "20000"))  # the suite the records ran
+    with pytest.warns(UserWarning, match="only the torch threads differ"):  # say, --jobs 1 on two cores
+        assert suite_status(suite, "logs/smac_calibration", ["--num-threads", "2"])[0]["state"] == "not started"
     cells = benchmark.grid_cells(suite, "logs/smac_calibration", train_args)
     cut = logs / "seed_0" / "qmix" / "graphmarl-Combat-8m-v0_1" / "resume"
     (cut / "step_100000").mkdir(parents=True)

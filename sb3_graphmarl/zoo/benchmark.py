@@ -64,7 +64,7 @@ import numpy as np
 
 from sb3_graphmarl.common.atomic import write_text_atomically
 from sb3_graphmarl.zoo.catalog import ALGORITHMS
-from sb3_graphmarl.zoo.sittings import latest_run_folder, run_checkpoints, run_identity
+from sb3_graphmarl.zoo.sittings import canonical_arguments, latest_run_folder, run_checkpoints, run_identity
 
 if TYPE_CHECKING:
     import optuna
@@ -532,12 +532,22 @@ def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder:
     wanted = _display_command(command)
     if row.get("command") == wanted:
         return row
+    hint = ""
+    if _without_threads(str(row.get("command", ""))) == _without_threads(wanted):
+        hint = (
+            "\n  (only the torch threads differ: --jobs sets --num-threads to cores / jobs; give the finished "
+            "run's with --train-args \"--num-threads K\" to take it)"
+        )
     warnings.warn(
         f"{folder} finished with another command, so it is run again:\n  finished: {row.get('command')}\n"
-        f"  now:      {wanted}",
+        f"  now:      {wanted}{hint}",
         stacklevel=2,
     )
     return None
+
+
+def _without_threads(command: str) -> list[tuple[str, ...]]:
+    return [group for group in canonical_arguments(shlex.split(command)) if group[0] != "--num-threads"]
 
 
 def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> list[str]:
