@@ -535,8 +535,8 @@ def finished_row(algo: str, env: str, seed: int, command: list[str], log_folder:
     hint = ""
     if _without_threads(str(row.get("command", ""))) == _without_threads(wanted):
         hint = (
-            "\n  (only the torch threads differ: --jobs sets --num-threads to cores / jobs; give the finished "
-            "run's with --train-args \"--num-threads K\" to take it)"
+            "\n  (only the torch threads differ: --jobs sets --num-threads to cores / jobs; pass the finished "
+            "run's thread count K as --train-args \"--num-threads K\" to take it)"
         )
     warnings.warn(
         f"{folder} finished with another command, so it is run again:\n  finished: {row.get('command')}\n"
