@@ -122,17 +122,13 @@ def load_runs(
 
 
 def collect(
-    folders: list[str],
-    last: int,
-    algos: list[str] | None = None,
-    maps: list[str] | None = None,
-    at_steps: int | None = None,
+    runs: list[Run], last: int
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list[int]]]:
     """``{label: {map: scores of its runs}}`` (a run's score: the mean of its last ``last`` test win rates)
     and ``{label: steps each run reached}``, of the runs of :func:`load_runs`."""
     scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     reached: dict[str, list[int]] = defaultdict(list)
-    for run in load_runs(folders, algos, maps, at_steps):
+    for run in runs:
         scores[run.label][run.map].append(float(run.rates[-last:].mean()))
         reached[run.label].append(int(run.steps[-1]))
     return {label: {env: np.asarray(v) for env, v in maps_.items()} for label, maps_ in scores.items()}, dict(reached)
@@ -205,10 +201,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.last < 1:
         parser.error(f"--last must be at least 1, got {args.last}")
-    scores, reached = collect(args.log_folders, args.last, args.algos, args.maps, args.at_steps)
-    if not scores:
+    runs = load_runs(args.log_folders, args.algos, args.maps, args.at_steps)
+    if not runs:
         raise SystemExit(f"no runs with evaluations under {args.log_folders} (after --algos/--maps/--at-steps)")
-    plot_curves(load_runs(args.log_folders, args.algos, args.maps, args.at_steps), args.out)
+    scores, reached = collect(runs, args.last)
+    plot_curves(runs, args.out)
     text = report(scores, reached, args.reps, args.seed)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.md", "w") as handle:

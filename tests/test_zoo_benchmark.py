@@ -434,11 +434,12 @@ def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(
     run("seed_1/g2acg/graphmarl-Combat-8m_vs_9m-v0_1", [0.5])  # cut off at 100 steps
     run("heads1/seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_1", [0.75, 0.75])
     run("seed_0/qmix/graphmarl-Combat-3s5z-v0_1", [1.0, 1.0])
-    scores, reached = stats.collect([str(tmp_path)], last=1)
+    scores, reached = stats.collect(stats.load_runs([str(tmp_path)]), last=1)
     assert set(scores) == {"g2acg", "g2acg (heads1)", "qmix"}
     np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [1.0, 0.5])
     assert reached["g2acg"] == [300, 100] and reached["qmix"] == [200]
-    scores, reached = stats.collect([str(tmp_path)], last=2, algos=["g2acg"], maps=["8m_vs_9m"], at_steps=200)
+    runs = stats.load_runs([str(tmp_path)], algos=["g2acg"], maps=["8m_vs_9m"], at_steps=200)
+    scores, reached = stats.collect(runs, last=2)
     np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [0.375])  # seed 1 has not reached 200
     assert set(scores) == {"g2acg", "g2acg (heads1)"} and reached["g2acg"] == [200]
     assert "| g2acg | 1 (8m_vs_9m) | 200 |" in stats.report(scores, reached, reps=50, seed=0)
