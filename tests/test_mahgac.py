@@ -420,7 +420,8 @@ def test_joint_replay_stores_teams_and_scales_rewards():
 def test_joint_replay_scales_sampled_rewards_as_maac_does(centering):
     space = spaces.Dict({"obs": spaces.Box(-1, 1, (2, 3), np.float32), "alive": spaces.Box(0, 1, (2,), np.int8)})
     buffer = JointReplayBuffer(
-        10, space, spaces.MultiDiscrete([4, 4]), device="cpu", reward_scaling=True, reward_centering=centering
+        10, space, spaces.MultiDiscrete([4, 4]), device="cpu", reward_scaling=True, reward_centering=centering,
+        discount=0.9,
     )
     stored = np.array([[1.0, -4.0], [3.0, 0.0], [8.0, -2.0]])
     for step, rewards in enumerate(stored):
@@ -435,10 +436,53 @@ def test_joint_replay_scales_sampled_rewards_as_maac_does(centering):
     )
 
 
-def test_reward_centering_needs_reward_scaling():
+def test_reward_centering_needs_reward_scaling_and_the_discount():
     space = spaces.Dict({"obs": spaces.Box(-1, 1, (2, 3), np.float32)})
     with pytest.raises(ValueError, match="reward_centering=True needs reward_scaling=True"):
         JointReplayBuffer(10, space, spaces.MultiDiscrete([4, 4]), device="cpu", reward_centering=True)
+    for discount in (None, 1.0):
+        with pytest.raises(ValueError, match="needs the learner's discount"):
+            JointReplayBuffer(
+                10, space, spaces.MultiDiscrete([4, 4]), device="cpu", reward_scaling=True,
+                reward_centering=True, discount=discount,
+            )
+
+
+def test_reward_centering_moves_every_return_by_one_constant():
+    """Centred rewards rank episodes as the uncentred ones do, also where episodes end early: a terminal
+    transition carries the centred value of what follows an end, a truncation does not (it bootstraps)."""
+    gamma = 0.9
+    space = spaces.Dict({"obs": spaces.Box(-1, 1, (2, 3), np.float32), "alive": spaces.Box(0, 1, (2,), np.int8)})
+    buffer = JointReplayBuffer(
+        20, space, spaces.MultiDiscrete([8, 8]), device="cpu", reward_scaling=True, reward_centering=True,
+        discount=gamma,
+    )
+    # (rewards, truncated) of three episodes: two end (after 2 and 4 steps), one is cut off by the time limit
+    episodes = [([-1.0, -1.0], False), ([-1.0, -2.0, -0.5, -1.0], False), ([-3.0, -2.0, -1.0], True)]
+    obs = {key: np.zeros((1, *s.shape), s.dtype) for key, s in space.spaces.items()}
+    step = 0
+    for rewards, truncated in episodes:
+        for t, reward in enumerate(rewards):
+            last = t == len(rewards) - 1
+            info = {"TimeLimit.truncated": last and truncated}
+            buffer.add(obs, obs, np.array([[step, 0]]), np.array([reward]), np.array([last]), [info])
+            step += 1
+    all_rewards = np.concatenate([rewards for rewards, _ in episodes])
+    mean, std = all_rewards.mean(), all_rewards.std()
+    sample = buffer._get_samples(np.arange(step))
+    sampled = np.empty(step)
+    sampled[sample.actions[:, 0].numpy()] = sample.rewards[:, 0].numpy()
+    start = 0
+    for rewards, truncated in episodes:
+        centred = sampled[start:start + len(rewards)]
+        start += len(rewards)
+        if truncated:
+            np.testing.assert_allclose(centred, (np.array(rewards) - mean) / std, rtol=1e-5)
+            continue
+        discounts = gamma ** np.arange(len(rewards))
+        np.testing.assert_allclose(
+            discounts @ centred, discounts @ np.array(rewards) / std - mean / (std * (1 - gamma)), rtol=1e-5
+        )
 
 
 @pytest.mark.parametrize("steps", [3, 10, 13])  # part-filled, exactly full, wrapped around

@@ -73,9 +73,13 @@ class JointReplayBuffer(BaseBuffer):
     :param reward_scaling: divide sampled rewards by the standard deviation of the stored ones (per
         agent), as MAAC normalises them
     :param reward_centering: with ``reward_scaling``, first subtract the stored rewards' mean (per agent),
-        as MAAC also does. Off by default: where episodes end on success, a shift changes which episode
-        length is best (a negative reward per step rewards finishing early; centred, a step may earn more
-        than the end of the episode)
+        as MAAC also does. A shift alone would change the task where episodes end (a negative reward per
+        step rewards finishing early; centred, a step may earn more than the end of the episode), so a
+        terminal transition also gets the value of what follows an end, zero rewards centred:
+        ``discount * (-mean / std) / (1 - discount)``. Every return then moves by the same constant
+        ``-mean / (std (1 - discount))`` and the centred task has the optimal policies of the uncentred one
+        (MAAC's tasks have fixed-length episodes, where the two agree without it).
+    :param discount: the learner's discount ``gamma``, needed by ``reward_centering`` (above)
     """
 
     observation_space: spaces.Dict
@@ -93,6 +97,7 @@ class JointReplayBuffer(BaseBuffer):
         observation_keys: Sequence[str] | None = None,
         reward_scaling: bool = False,
         reward_centering: bool = False,
+        discount: float | None = None,
     ) -> None:
         if not isinstance(observation_space, spaces.Dict):
             raise TypeError(
@@ -117,8 +122,14 @@ class JointReplayBuffer(BaseBuffer):
         self.handle_timeout_termination = handle_timeout_termination
         if reward_centering and not reward_scaling:
             raise ValueError("reward_centering=True needs reward_scaling=True (MAAC's normalisation does both)")
+        if reward_centering and (discount is None or not 0 <= discount < 1):
+            raise ValueError(
+                f"reward_centering=True needs the learner's discount in [0, 1) (discount=gamma), got {discount!r}: "
+                "the end of an episode is worth -mean / (std (1 - discount)) in centred rewards"
+            )
         self.reward_scaling = reward_scaling
         self.reward_centering = reward_centering
+        self.discount = discount
 
         dtypes = {key: compact_dtype(observation_space[key]) for key in keys}  # type: ignore[arg-type]
         shape = (self.buffer_size, self.n_envs)
@@ -226,6 +237,7 @@ class JointReplayBuffer(BaseBuffer):
         """Restore a pickle of :meth:`__getstate__`, giving the stores back their full capacity (unwritten
         rows are zeros, as after ``__init__``). Pickles of whole stores load as they are."""
         rows = state.pop("_stored_rows", None)
+        state.setdefault("discount", None)  # pickled before centring took the discount
         self.__dict__.update(state)
         if rows is None:
             return
@@ -273,11 +285,14 @@ class JointReplayBuffer(BaseBuffer):
             return {key: self.to_torch(value) for key, value in selected.items()}
 
         rewards = self._normalize_reward(self.rewards[batch_inds, env_inds], env)
-        if self.reward_scaling:
-            if self.reward_centering:
-                rewards = rewards - self.reward_mean()
-            rewards = rewards / np.maximum(self.reward_std(), 1e-8)
         dones = self.dones[batch_inds, env_inds] * (1 - self.timeouts[batch_inds, env_inds])
+        if self.reward_scaling:
+            std = np.maximum(self.reward_std(), 1e-8)
+            if self.reward_centering:
+                shift = self.reward_mean() / std
+                rewards = rewards / std - shift + dones[:, None] * self.discount * -shift / (1 - self.discount)
+            else:
+                rewards = rewards / std
         return JointReplayBufferSamples(
             observations=observations(self.observations),
             actions=self.to_torch(self.actions[batch_inds, env_inds].astype(np.int64)),

@@ -40,6 +40,7 @@ class JointTransitionAlgorithm(JointOffPolicyAlgorithm):
             stored_observation_keys = self.policy_class.stored_observation_keys  # type: ignore[attr-defined]
             options = {
                 "observation_keys": stored_observation_keys(self.observation_space),
+                "discount": self.gamma,
                 **self.replay_options(),
                 **self.replay_buffer_kwargs,
             }

@@ -212,6 +212,11 @@ PLATEAU_FACTORS: dict[str, tuple[str, ...]] = {
         "reward_centering:True",
         "gradient_steps:4",
     ),
+    "teammates_4updates": (
+        "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
+        "'obs', 'entities', 'entity_mask', 'entity_group')))",
+        "gradient_steps:4",
+    ),
     "maac_script": (
         "batch_size:1024", "tau:0.001", "gamma:0.99", "train_freq:8", "gradient_steps:4", "learning_starts:1000",
         "policy_kwargs:dict(agent_id=True)",
@@ -219,9 +224,25 @@ PLATEAU_FACTORS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _plateau_factor(name: str, params: tuple[str, ...]) -> Setting:
-    env = ("--env-kwargs", "N:3", "n_max:3")
+#: Variants that train on other episodes than they are tested on: ``fixed_length`` trains on episodes that
+#: run to the time limit, as MAAC's tasks do (the tests still end on success).
+PLATEAU_TRAINING_EPISODES: dict[str, tuple[str, str]] = {
+    "teammates_centred_4updates_fixed_length": ("teammates_centred_4updates", "terminate_on_success:False"),
+}
+
+
+def _plateau_factor(name: str, params: tuple[str, ...], training_env: tuple[str, ...] = ()) -> Setting:
+    team = ("N:3", "n_max:3")
+    env = ("--env-kwargs", *team, *training_env, *(("--eval-env-kwargs", *team) if training_env else ()))
     return Setting(name, (("maac", (*env, *(("-params", *params) if params else ()))),))
+
+
+def _plateau_settings() -> tuple[Setting, ...]:
+    factors = [_plateau_factor(name, params) for name, params in PLATEAU_FACTORS.items()]
+    return (*factors, *(
+        _plateau_factor(name, PLATEAU_FACTORS[factor], (env_kwarg,))
+        for name, (factor, env_kwarg) in PLATEAU_TRAINING_EPISODES.items()
+    ))
 
 
 #: The G2ACG paper's ablations (heads at message coefficient 0.5; propagation layers), each a variant of the
@@ -286,7 +307,7 @@ SUITES: dict[str, Suite] = {
     "soft_ac_plateau": Suite(
         ("maac",), ("graphmarl/PolygonFormation-v0", "graphmarl/LinearFormation-v0"), (0,), 100_000,
         checkpoint_every=10_000, train_args=MPE_TEST,
-        settings=tuple(_plateau_factor(name, params) for name, params in PLATEAU_FACTORS.items()),
+        settings=_plateau_settings(),
         hyperparams="mpe_cpu",
     ),
     "mpe_baselines": Suite(
