@@ -31,7 +31,9 @@ import re
 import numpy as np
 import yaml
 
-from sb3_graphmarl.zoo.benchmark import CALIBRATION_TARGETS, SUITES, first_step_at, open_train_log
+from sb3_graphmarl.zoo.benchmark import (
+    CALIBRATION_TARGETS, SUITES, combat_map, first_step_at, newest_runs, open_train_log,
+)
 
 _TABLE_ROW = re.compile(r"\|\s+(time_elapsed|total_timesteps)\s+\|\s+([0-9.]+)")
 
@@ -103,11 +105,11 @@ def target_columns(map_name: str, timesteps: np.ndarray, rates: np.ndarray) -> d
 def collect(log_folders: list[str]) -> list[dict]:
     rows = []
     for log_folder in log_folders:
-        for path in sorted(glob.glob(os.path.join(log_folder, "seed_*", "*", "*_[0-9]*", "evaluations.npz"))):
-            run_folder = os.path.dirname(path)
-            seed = int(run_folder.split(os.sep)[-3].split("_")[1])
-            env = os.path.basename(run_folder).rpartition("_")[0]
-            data = np.load(path)
+        for (setting, seed_folder, algo, env), run_folder in sorted(newest_runs(log_folder).items()):
+            if setting:
+                continue  # another setting's runs: a folder of their own
+            seed = int(seed_folder.split("_")[1])
+            data = np.load(os.path.join(run_folder, "evaluations.npz"))
             timesteps, rates = data["timesteps"], data["successes"].mean(axis=1)
             log = os.path.join(os.path.dirname(run_folder), f"{env}.train.log")
             # a record (``benchmark --record``) keeps it gzipped
@@ -115,9 +117,9 @@ def collect(log_folders: list[str]) -> list[dict]:
             steps, seconds, last_rate = wall_clock(log) if log else (np.zeros(0), np.zeros(0), np.nan)
             hours = np.interp(timesteps, steps, seconds) / 3600 if steps.size else np.full(len(timesteps), np.nan)
             returns = data["results"].mean(axis=1)
-            map_name = env.replace("graphmarl-Combat-", "").replace("-v0", "")
+            map_name = combat_map(env)
             rows.append(dict(
-                algo=run_folder.split(os.sep)[-2], profile=run_profile(run_folder), map=map_name,
+                algo=algo, profile=run_profile(run_folder), map=map_name,
                 seed=seed, steps=int(timesteps[-1]), final_win=round(float(rates[-1]), 3),
                 best_win=round(float(rates.max()), 3), steps_to_50=first_step_at(timesteps, rates, 0.5),
                 steps_to_80=first_step_at(timesteps, rates, 0.8),

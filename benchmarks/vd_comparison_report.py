@@ -22,13 +22,14 @@ Intervals resample the seeds within each map (the stratified bootstrap of Agarwa
 from __future__ import annotations
 
 import argparse
-import glob
 import itertools
 import os
 from collections import defaultdict
 from typing import NamedTuple
 
 import numpy as np
+
+from sb3_graphmarl.zoo.benchmark import combat_map, newest_runs
 
 
 def interquartile_mean(scores: np.ndarray) -> float:
@@ -65,27 +66,6 @@ def bootstrap(statistic, samples: list[dict[str, np.ndarray]], reps: int, seed: 
     return float(low), float(high)
 
 
-def newest_runs(folder: str) -> dict[tuple[str, ...], str]:
-    """``{(setting, seed folder, algo, env): run folder}`` of the newest run (highest ``_k``) of each under
-    ``folder``: an earlier attempt beside it (a run killed and trained again) is not counted twice."""
-    newest: dict[tuple[str, ...], tuple[int, str]] = {}
-    for path in glob.glob(os.path.join(folder, "**", "evaluations.npz"), recursive=True):
-        run = os.path.dirname(path)
-        parts = os.path.relpath(run, folder).split(os.sep)
-        if len(parts) < 3 or not parts[-3].startswith("seed_"):
-            continue  # a checkpoint's copy (``<run>/resume/``) or another layout
-        env, _, index = parts[-1].rpartition("_")
-        key = ("/".join(parts[:-3]), parts[-3], parts[-2], env)
-        if index.isdigit() and (key not in newest or int(index) > newest[key][0]):
-            newest[key] = (int(index), run)
-    return {key: run for key, (_, run) in newest.items()}
-
-
-def map_name(env_folder: str) -> str:
-    """``graphmarl-Combat-3s5z-v0`` -> ``3s5z``."""
-    return env_folder.replace("graphmarl-Combat-", "").replace("-v0", "")
-
-
 class Run(NamedTuple):
     """One run's test curve: its label (algorithm, and setting for an ablation grid), map, evaluation steps
     and test win rates."""
@@ -107,7 +87,7 @@ def load_runs(
     runs = []
     for folder in folders:
         for (setting, _, algo, env), run in sorted(newest_runs(folder).items()):
-            name = map_name(env)
+            name = combat_map(env)
             if (algos and algo not in algos) or (maps and name not in maps):
                 continue
             evaluations = np.load(os.path.join(run, "evaluations.npz"))

@@ -383,6 +383,17 @@ def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(
     assert recorded["env_steps_per_s"] == 5.0  # 200 steps in 40 s of training
 
 
+def test_the_calibration_report_takes_the_newest_attempt_of_a_cell(tmp_path):
+    report = _benchmark_script("calibration_report")
+    for attempt, won in ((1, 0), (2, 1)):  # a run killed and trained again beside its first attempt
+        run = tmp_path / "seed_0" / "qmix" / f"graphmarl-Combat-3m-v0_{attempt}"
+        run.mkdir(parents=True)
+        np.savez(run / "evaluations.npz", timesteps=np.array([100]), results=np.zeros((1, 2)),
+                 ep_lengths=np.full((1, 2), 50), successes=np.full((1, 2), won))
+    (row,) = report.collect([str(tmp_path)])
+    assert (row["map"], row["final_win"]) == ("3m", 1.0)
+
+
 def test_the_calibration_report_judges_each_map_by_its_target():
     report = _benchmark_script("calibration_report")
     steps = np.array([1_000_000, 1_500_000, 2_000_000])

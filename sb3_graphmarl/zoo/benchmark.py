@@ -608,6 +608,27 @@ def first_step_at(timesteps: np.ndarray, rates: np.ndarray, level: float) -> int
     return int(timesteps[reached[0]]) if reached.size else ""
 
 
+def newest_runs(folder: str) -> dict[tuple[str, ...], str]:
+    """``{(setting, seed folder, algo, env): run folder}`` of the newest run (highest ``_k``) of each under
+    ``folder``: an earlier attempt beside it (a run killed and trained again) is not counted twice."""
+    newest: dict[tuple[str, ...], tuple[int, str]] = {}
+    for path in glob.glob(os.path.join(folder, "**", "evaluations.npz"), recursive=True):
+        run = os.path.dirname(path)
+        parts = os.path.relpath(run, folder).split(os.sep)
+        if len(parts) < 3 or not parts[-3].startswith("seed_"):
+            continue  # a checkpoint's copy (``<run>/resume/``) or another layout
+        env, _, index = parts[-1].rpartition("_")
+        key = ("/".join(parts[:-3]), parts[-3], parts[-2], env)
+        if index.isdigit() and (key not in newest or int(index) > newest[key][0]):
+            newest[key] = (int(index), run)
+    return {key: run for key, (_, run) in newest.items()}
+
+
+def combat_map(env_folder: str) -> str:
+    """``graphmarl-Combat-3s5z-v0`` -> ``3s5z``."""
+    return env_folder.replace("graphmarl-Combat-", "").replace("-v0", "")
+
+
 def _final_evaluation(folder: str) -> dict[str, object]:
     path = os.path.join(folder, "evaluations.npz")
     if not os.path.isfile(path):
