@@ -482,6 +482,23 @@ def test_the_g2acg_ablation_changes_one_option_of_the_zoo_entry():
     assert {options["n_layers"] for options in variants.values()} == {1, 2, 3, 4}
 
 
+def test_a_fixed_length_plateau_variant_trains_to_the_time_limit_and_tests_as_the_others():
+    one_seed = dict(seeds=(0,), envs=("graphmarl/PolygonFormation-v0",))
+    cells = {cell.setting: cell.command for cell in benchmark.grid_cells(
+        dataclasses.replace(SUITES["soft_ac_plateau"], **one_seed), "logs")}
+    fixed, base = cells["teammates_centred_4updates_fixed_length"], cells["teammates_centred_4updates"]
+
+    def flag_values(command: list[str], flag: str) -> list[str]:
+        start = command.index(flag) + 1
+        end = next((i for i in range(start, len(command)) if command[i].startswith("-")), len(command))
+        return list(command[start:end])
+
+    assert flag_values(fixed, "--env-kwargs") == ["N:3", "n_max:3", "terminate_on_success:False"]
+    assert flag_values(fixed, "--eval-env-kwargs") == flag_values(base, "--env-kwargs") == ["N:3", "n_max:3"]
+    assert "--eval-env-kwargs" not in base
+    assert flag_values(fixed, "-params") == flag_values(base, "-params")
+
+
 def test_settings_pick_variants_of_a_suite(tmp_path, capsys):
     rows = benchmark.benchmark_command(
         ["--suite", "soft_ac_plateau", "--settings", "teammates", "cpu", "--status", "-f", str(tmp_path)]
