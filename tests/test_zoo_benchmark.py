@@ -140,6 +140,35 @@ benchmark.run_suite(suite, sys.argv[1], heartbeat_interval=1, grace_period=2)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the training's end with its worker needs prctl")
+def test_a_queued_cell_goes_to_one_of_two_workers_that_ask_at_once(tmp_path):
+    """A resumed grid queues its stopped cells; two workers asking for one at the same moment must not both
+    be handed the same trial (on SQLite they were, about one time in four: both trained the cell in one
+    run folder). Thirty rounds: such a race passes them all with a chance of about 2e-4."""
+    import threading
+
+    url = benchmark.default_storage(str(tmp_path))
+    studies = [
+        optuna.create_study(study_name="grid", storage=benchmark.open_storage(url), load_if_exists=True)
+        for _ in range(2)
+    ]
+    for round_ in range(30):
+        studies[0].enqueue_trial({"cell": round_})
+        barrier, handed = threading.Barrier(2), [None, None]
+
+        def ask(k: int) -> None:
+            barrier.wait()
+            handed[k] = studies[k].ask().number
+
+        threads = [threading.Thread(target=ask, args=(k,)) for k in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert handed[0] != handed[1], f"round {round_}: both workers were handed trial {handed[0]}"
+        for number in handed:
+            studies[0].tell(number, 0.0)
+
+
 def test_a_killed_workers_cell_is_retried_by_the_next_worker(tmp_path, monkeypatch):
     """A worker killed without a word (SIGKILL) takes its training with it, and once its heartbeat is older
     than the grace period the next worker fails its trial and runs the cell again."""

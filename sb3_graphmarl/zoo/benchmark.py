@@ -693,6 +693,20 @@ def _sqlite_path(url: str) -> str | None:
     return url[len(prefix) :] or None if url.startswith(prefix) else None
 
 
+def _serialize_sqlite_transactions(engine: Any) -> None:
+    """Start every transaction of ``engine`` with ``BEGIN IMMEDIATE``, which takes SQLite's write lock at once.
+
+    Optuna hands a queued trial to one worker by reading that it is waiting and marking it running in one
+    transaction. Python's sqlite3 opens a transaction only at the first write, so two workers could both read
+    "waiting" and both run the cell, in the same run folder. With the lock taken at the start, the second
+    reads "running" and takes another trial."""
+    from sqlalchemy import event
+
+    @event.listens_for(engine, "begin")
+    def _begin_immediate(connection: Any) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+
 def open_storage(url: str, heartbeat_interval: int = HEARTBEAT_INTERVAL, grace_period: int = GRACE_PERIOD):
     """The grid's RDB storage at ``url`` (its tables made if need be, even by workers starting at once),
     with heartbeats, and a killed worker's trial queued again (:data:`MAX_RETRY` times at most,
@@ -716,21 +730,26 @@ def open_storage(url: str, heartbeat_interval: int = HEARTBEAT_INTERVAL, grace_p
             f"period ({grace_period} s)"
         )
     path = _sqlite_path(url)
-    # sqlite: wait for a lock held by another worker instead of failing after 5 s
-    engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else None
+    sqlite = url.startswith("sqlite")
+    # sqlite: wait for a lock held by another worker instead of failing after 5 s; no implicit transactions
+    # (see _serialize_sqlite_transactions)
+    engine_kwargs = {"connect_args": {"timeout": 120, "isolation_level": None}} if sqlite else None
     try:
         if path is not None:
             os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         create_rdb_storage(url)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(
+            storage = optuna.storages.RDBStorage(
                 url,
                 engine_kwargs=engine_kwargs,
                 heartbeat_interval=heartbeat_interval,
                 grace_period=grace_period,
                 heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY),
             )
+        if sqlite:
+            _serialize_sqlite_transactions(storage.engine)
+        return storage
     except (sqlalchemy.exc.SQLAlchemyError, optuna.exceptions.StorageInternalError, ImportError, OSError) as error:
         raise ValueError(f"cannot open the benchmark storage {url!r}: {error}") from error
 
