@@ -316,6 +316,7 @@ def test_g2anet_beats_a_random_team_on_cooperative_navigation():
         train_freq=1,
         gradient_steps=1,
         ent_coef=0.05,
+        reward_centering=False,  # the setting its seeds were checked with
         policy_kwargs=SMALL_POLICY,
         seed=0,
     )

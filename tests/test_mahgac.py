@@ -721,8 +721,11 @@ def test_the_rollout_logs_show_a_formation_team_against_its_centre_reference():
 
 def test_the_soft_actor_critics_give_their_reward_normalisation_to_the_replay():
     env = make_joint_vec_env("cooperative_navigation", n_envs=2, seed=0, env_kwargs=dict(N=3, n_max=3))
-    centred = MAAC("AttentionPolicy", env, reward_centering=True, learning_starts=10, seed=0)
+    centred = MAAC("AttentionPolicy", env, gamma=0.9, learning_starts=10, seed=0)  # MAAC's normalisation by default
     assert centred.replay_buffer.reward_scaling and centred.replay_buffer.reward_centering
+    assert centred.replay_buffer.discount == 0.9
+    scaled_only = MAAC("AttentionPolicy", env, reward_centering=False, seed=0)
+    assert scaled_only.replay_buffer.reward_scaling and not scaled_only.replay_buffer.reward_centering
     plain = MAAC("AttentionPolicy", env, reward_scaling=False, seed=0)
     assert not plain.replay_buffer.reward_scaling and not plain.replay_buffer.reward_centering
     # the replay stores only what the networks read

@@ -36,6 +36,7 @@ def test_mahgac_beats_a_random_team_on_cooperative_navigation():
         train_freq=1,
         gradient_steps=1,
         ent_coef=0.05,
+        reward_centering=False,  # the setting its seeds were checked with
         policy_kwargs={"features_extractor_kwargs": small, "critic_kwargs": small, "net_arch": [32]},
         seed=0,
     )

@@ -2,7 +2,7 @@
 #
 # Origin: the G2ANet paper states no training settings for its actor-critic, which builds on MAAC, so the
 # trainer is MAAC's training-script profile (as zoo/maac.yml: Adam 1e-3, tau 0.001, gamma 0.99, batch 1024,
-# 4 updates per 100 team steps over 12 teams, temperature 0.01 on std-scaled rewards, critic weight decay
+# 4 updates per 100 team steps over 12 teams, temperature 0.01 on centred, std-scaled rewards, critic weight decay
 # 1e-3). The critic is 128 wide like MAAC's, with G2ANet's single soft-attention head and a hard
 # attention of a bi-LSTM of 64 per direction and Gumbel temperature 1. Not tuned on our simulators.
 
@@ -20,6 +20,7 @@ default: &reference
   gradient_steps: 4
   ent_coef: 0.01
   reward_scaling: true
+  reward_centering: true
   policy_kwargs: "dict(critic_kwargs=dict(hidden_dim=128, n_heads=1, gate_hidden_dim=64, tau=1.0), critic_weight_decay=1e-3)"
 
 # MPE-style tasks of the MAHGAC paper (success rate in `is_success`).

@@ -2,7 +2,9 @@
 #
 # Origin: MAAC's training script (main.py), not its class defaults: Adam 1e-3, tau 0.001, gamma 0.99,
 # batch 1024, 4 updates per 100 team steps over 12 teams (train_freq 8), temperature 0.01 (reward
-# scale 100) on std-scaled rewards, attention critic 128 wide with 4 heads, critic weight decay 1e-3.
+# scale 100) on rewards centred and scaled by their std (as its replay normalises them; where our episodes
+# end on success the end keeps its value, see JointReplayBuffer), attention critic 128 wide with 4 heads,
+# critic weight decay 1e-3.
 # Ours: a replay of 200k team transitions instead of 1M. Not tuned on our simulators.
 
 default: &reference
@@ -19,6 +21,7 @@ default: &reference
   gradient_steps: 4
   ent_coef: 0.01
   reward_scaling: true
+  reward_centering: true
   policy_kwargs: "dict(critic_kwargs=dict(hidden_dim=128, n_heads=4), critic_weight_decay=1e-3)"
 
 # MPE-style tasks of the MAHGAC paper (success rate in `is_success`).

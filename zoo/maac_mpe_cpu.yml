@@ -3,7 +3,7 @@
 #
 # Origin: the `cpu` profile of the MAHGAC/MAAC benchmark tables in benchmarks/results/mahgac/ (MAHGAC and
 # MAAC share it): 12 parallel teams, one update of batch 256 per vector step (12 team steps), Adam 1e-3,
-# tau 0.005, gamma 0.95, temperature 0.01 on std-scaled rewards, a replay of 200k team transitions, the
+# tau 0.005, gamma 0.95, temperature 0.01 on std-scaled rewards (not centred, as recorded), a replay of 200k team transitions, the
 # policy's default widths; the heads read no one-hot agent ids, as in the recorded runs (`-params
 # "policy_kwargs:'dict(agent_id=True)'"` adds them). Twice MAAC's updates per team step, each a quarter of its
 # batch (maac.yml keeps MAAC's script). The tables' `cpu_x4` variant, four updates per vector step:
@@ -23,6 +23,7 @@ graphmarl/CooperativeNavigation-v0: &cpu
   gradient_steps: 1
   ent_coef: 0.01
   reward_scaling: true
+  reward_centering: false
   policy_kwargs: "dict(agent_id=False)"
 graphmarl/LinearFormation-v0: *cpu
 graphmarl/PolygonFormation-v0: *cpu

@@ -3,7 +3,7 @@
 # Origin: the MAHGAC paper gives no hyperparameters; these are the constructor defaults of
 # sb3_graphmarl.mahgac.MAHGAC, which follow MAAC's published training script: Adam 1e-3 (actor and
 # critic), tau 0.001, gamma 0.99, batch 1024, 4 gradient steps per 100 team steps over 12 parallel
-# teams (train_freq 8 with n_envs 12), temperature 0.01 on std-scaled rewards, 50000 episodes of 25
+# teams (train_freq 8 with n_envs 12), temperature 0.01 on centred, std-scaled rewards, 50000 episodes of 25
 # steps (1.25M team steps). Ours: a replay of 200k team transitions instead of MAAC's 1M (the entity
 # graph makes each transition large), and HGAT critic width 128 with 4 heads. Not tuned.
 
@@ -21,6 +21,7 @@ default: &reference
   gradient_steps: 4
   ent_coef: 0.01
   reward_scaling: true
+  reward_centering: true
   policy_kwargs: "dict(net_arch=[128], critic_kwargs=dict(hidden_dim=128, n_heads=4), critic_weight_decay=1e-3)"
 
 # MPE-style tasks of the MAHGAC paper (success rate in `is_success`).

@@ -88,7 +88,7 @@ class MultiAgentSoftAC(JointActorCritic):
 
     Defaults follow MAAC's published training script (the MAHGAC paper gives no hyperparameters): Adam
     ``1e-3`` for actor and critic, ``tau=0.001``, ``gamma=0.99``, batch 1024, 4 gradient steps every 100
-    steps, ``alpha = 1 / reward_scale = 0.01`` on rewards divided by their standard deviation, critic
+    steps, ``alpha = 1 / reward_scale = 0.01`` on rewards centred and divided by their standard deviation, critic
     weight decay ``1e-3`` (policy kwarg), gradient norms clipped at ``10 N`` (critic) and 0.5 (actor),
     and MAAC's two magnitude penalties of ``1e-3``: on the critic's squared attention logits (summed over
     heads; both HGAT levels for MAHGAC) and on the actor's squared logits.
@@ -114,8 +114,9 @@ class MultiAgentSoftAC(JointActorCritic):
         baseline) or ``"expected"`` (exact expectation over the agent's actions)
     :param reward_scaling: divide rewards by their standard deviation in the replay (MAAC's reward
         normalisation)
-    :param reward_centering: with ``reward_scaling``, subtract their mean first, as MAAC does (off by
-        default: see :class:`~sb3_graphmarl.mahgac.buffers.JointReplayBuffer`)
+    :param reward_centering: with ``reward_scaling``, subtract their mean first, as MAAC does (where
+        episodes end, the end keeps its value: see :class:`~sb3_graphmarl.mahgac.buffers.JointReplayBuffer`);
+        without ``reward_scaling`` rewards are used as they come
     :param critic_max_grad_norm: gradient-norm clip of the critic, per agent (multiplied by ``N``)
     :param actor_max_grad_norm: gradient-norm clip of the actor
     :param attention_logit_reg: weight of the critic's attention-logit penalty (0 disables it)
@@ -154,7 +155,7 @@ class MultiAgentSoftAC(JointActorCritic):
         target_update_interval: int = 1,
         policy_gradient: str = "sampled",
         reward_scaling: bool = True,
-        reward_centering: bool = False,
+        reward_centering: bool = True,
         critic_max_grad_norm: float = 10.0,
         actor_max_grad_norm: float = 0.5,
         attention_logit_reg: float = 1e-3,
@@ -201,7 +202,8 @@ class MultiAgentSoftAC(JointActorCritic):
 
     # ----------------------------------------------------------------------------------- setup
     def replay_options(self) -> dict[str, Any]:
-        return {"reward_scaling": self.reward_scaling, "reward_centering": self.reward_centering}
+        scaling = self.reward_scaling
+        return {"reward_scaling": scaling, "reward_centering": scaling and self.reward_centering}
 
     def _setup_model(self) -> None:
         super()._setup_model()
