@@ -15,8 +15,10 @@ different points are compared at one budget). It writes ``<out>.md`` with
 
 and ``<out>_curves.png``, the test win rate curves per map (the mean over seeds and each run).
 
-Intervals resample the seeds within each map (the stratified bootstrap of Agarwal et al., 2021,
-*Deep RL at the edge of the statistical precipice*), ``--reps`` times, seeded.
+The statistics are those of ``zoo plot`` (:mod:`sb3_graphmarl.zoo.plot`, rliable's definitions), on runs that
+may differ in number from map to map. Intervals resample the seeds within each map (the stratified
+bootstrap of Agarwal et al., 2021, *Deep RL at the edge of the statistical precipice*), ``--reps`` times,
+seeded.
 """
 
 from __future__ import annotations
@@ -30,40 +32,9 @@ from typing import NamedTuple
 import numpy as np
 
 from sb3_graphmarl.zoo.benchmark import combat_map, newest_runs
-
-
-def interquartile_mean(scores: np.ndarray) -> float:
-    """Mean of the middle half of ``scores`` (the lowest and highest quarters dropped, fractionally at the
-    cut points as in ``scipy.stats.trim_mean``'s continuous analogue)."""
-    values = np.sort(np.asarray(scores, dtype=float).ravel())
-    n = values.size
-    if n == 0:
-        return float("nan")
-    # Each value covers 1/n of the distribution; keep the mass between the 25% and 75% quantiles.
-    edges = np.arange(n + 1) / n
-    weights = np.clip(np.minimum(edges[1:], 0.75) - np.maximum(edges[:-1], 0.25), 0.0, None)
-    return float((weights * values).sum() / weights.sum())
-
-
-def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray]) -> float:
-    """``P(X > Y)`` averaged over the maps both have: for each map the fraction of (run of X, run of Y)
-    pairs in which X scores higher, ties counting one half."""
-    per_map = []
-    for key in sorted(set(x) & set(y)):
-        a, b = x[key][:, None], y[key][None, :]
-        per_map.append(float(((a > b) + 0.5 * (a == b)).mean()))
-    return float(np.mean(per_map)) if per_map else float("nan")
-
-
-def bootstrap(statistic, samples: list[dict[str, np.ndarray]], reps: int, seed: int) -> tuple[float, float]:
-    """95% interval of ``statistic(*samples)``, resampling each map's runs with replacement."""
-    rng = np.random.default_rng(seed)
-    values = []
-    for _ in range(reps):
-        drawn = [{key: runs[rng.integers(0, len(runs), len(runs))] for key, runs in sample.items()} for sample in samples]
-        values.append(statistic(*drawn))
-    low, high = np.nanpercentile(values, [2.5, 97.5])
-    return float(low), float(high)
+from sb3_graphmarl.zoo.plot import (
+    pooled_interquartile_mean, probability_of_improvement, stratified_bootstrap_interval,
+)
 
 
 class Run(NamedTuple):
@@ -150,8 +121,8 @@ def report(
     ]
     for algo in sorted(scores):
         maps = scores[algo]
-        iqm = interquartile_mean(np.concatenate(list(maps.values())))
-        low, high = bootstrap(lambda s: interquartile_mean(np.concatenate(list(s.values()))), [maps], reps, seed)
+        iqm = pooled_interquartile_mean(maps)
+        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [maps], reps, seed)
         runs = sum(len(v) for v in maps.values())
         steps = sorted(reached[algo])
         span = f"{steps[0]:,}" if steps[0] == steps[-1] else f"{steps[0]:,}–{steps[-1]:,}"
@@ -163,7 +134,7 @@ def report(
         if x > y:
             continue
         value = probability_of_improvement(scores[x], scores[y])
-        low, high = bootstrap(probability_of_improvement, [scores[x], scores[y]], reps, seed)
+        low, high = stratified_bootstrap_interval(probability_of_improvement, [scores[x], scores[y]], reps, seed)
         lines.append(f"| {x} | {y} | {value:.3f} | [{low:.3f}, {high:.3f}] |")
     return "\n".join(lines) + "\n"
 

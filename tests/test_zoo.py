@@ -428,6 +428,30 @@ def _fake_run(root: Path, algo: str, env: str, run_id: int, wins: np.ndarray) ->
              successes=successes)
 
 
+def test_the_aggregate_statistics_are_rliables_on_ragged_groups_of_runs():
+    from scipy.stats import trim_mean
+
+    from sb3_graphmarl.zoo.plot import (
+        interquartile_mean, pooled_interquartile_mean, probability_of_improvement, stratified_bootstrap_interval,
+    )
+
+    scores = np.random.default_rng(0).uniform(size=12)
+    assert interquartile_mean(scores) == pytest.approx(trim_mean(scores, 0.25))
+    assert interquartile_mean(np.array([0.0, 1.0, 2.0, 100.0])) == pytest.approx(1.5)
+    assert interquartile_mean(np.array([0.0, 1.0, 11.0])) == pytest.approx(4.0)  # rliable trims whole runs only
+    assert pooled_interquartile_mean({"a": np.array([0.0, 100.0]), "b": np.array([1.0, 2.0])}) == pytest.approx(1.5)
+    # Pairs (1 vs 1, 1 vs 0, 2 vs 1, 2 vs 0): a tie and three wins on map a; map b only X has.
+    x, y = {"a": np.array([1.0, 2.0]), "b": np.array([0.0])}, {"a": np.array([1.0, 0.0])}
+    assert probability_of_improvement(x, y) == pytest.approx(3.5 / 4)
+    assert probability_of_improvement(y, x) == pytest.approx(0.5 / 4)
+    low, high = stratified_bootstrap_interval(probability_of_improvement, [x, y], reps=200, seed=0)
+    assert 0.0 <= low <= 3.5 / 4 <= high <= 1.0
+    # Resampling stays within each map: a map of identical runs contributes no spread.
+    assert stratified_bootstrap_interval(pooled_interquartile_mean, [{"a": np.full(5, 0.7)}], reps=50, seed=0) == (
+        pytest.approx(0.7), pytest.approx(0.7)
+    )
+
+
 def test_plot_renders_curves_with_confidence_bands_and_aggregates(trained_logs, tmp_path):
     fake = tmp_path / "logs"
     for env in ("graphmarl-Combat-8m-v0", "graphmarl-Combat-3m-v0"):

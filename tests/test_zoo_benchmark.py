@@ -445,21 +445,6 @@ def test_the_calibration_report_names_a_run_by_its_profile_and_env_options(tmp_p
     (saved / "args.yml").write_text(args.format("{spawn_shuffle: false, enemy_pursuit: true}", "{profile: gacg_repo}"))
     assert report.run_profile(str(tmp_path / "run_1")) == "gacg_repo enemy_pursuit=True spawn_shuffle=False"
 
-def test_the_comparison_statistics_match_their_definitions():
-    from scipy.stats import trim_mean
-
-    stats = _benchmark_script("vd_comparison_report")
-    scores = np.random.default_rng(0).uniform(size=12)
-    assert stats.interquartile_mean(scores) == pytest.approx(trim_mean(scores, 0.25))
-    assert stats.interquartile_mean(np.array([0.0, 1.0, 2.0, 100.0])) == pytest.approx(1.5)
-    # Pairs (1 vs 1, 1 vs 0, 2 vs 1, 2 vs 0): a tie and three wins on map a; map b only X has.
-    x, y = {"a": np.array([1.0, 2.0]), "b": np.array([0.0])}, {"a": np.array([1.0, 0.0])}
-    assert stats.probability_of_improvement(x, y) == pytest.approx(3.5 / 4)
-    assert stats.probability_of_improvement(y, x) == pytest.approx(0.5 / 4)
-    low, high = stats.bootstrap(stats.probability_of_improvement, [x, y], reps=200, seed=0)
-    assert 0.0 <= low <= 3.5 / 4 <= high <= 1.0
-
-
 def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(tmp_path):
     stats = _benchmark_script("vd_comparison_report")
 

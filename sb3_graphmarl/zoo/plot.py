@@ -23,7 +23,7 @@ import csv
 import glob
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -305,16 +305,56 @@ def final_scores(runs: Sequence[Run], metric: str) -> dict[str, np.ndarray]:
     }
 
 
-def _stratified_bootstrap_ci(scores: np.ndarray, reps: int, rng: np.random.Generator) -> tuple[float, float]:
+def interquartile_mean(scores: np.ndarray) -> float:
+    """rliable's interquartile mean: the 25% trimmed mean of all ``scores`` (any shape, pooled)."""
     from rliable import metrics
 
-    n_runs, n_tasks = scores.shape
-    samples = np.empty(reps)
-    for rep in range(reps):
-        picks = rng.integers(0, n_runs, size=(n_runs, n_tasks))
-        samples[rep] = metrics.aggregate_iqm(np.take_along_axis(scores, picks, axis=0))
-    low, high = np.percentile(samples, [2.5, 97.5])
+    return float(metrics.aggregate_iqm(np.asarray(scores, dtype=float).reshape(-1, 1)))
+
+
+def probability_of_improvement(x: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray]) -> float:
+    """rliable's ``P(X > Y)`` (per task the fraction of run pairs in which X scores higher, ties counting one
+    half), averaged over the tasks both have; a task may hold different numbers of runs of X and of Y and of
+    other tasks (NaN when they share none).
+
+    :param x: ``{task: scores of X's runs}``
+    :param y: ``{task: scores of Y's runs}``
+    """
+    from rliable import metrics
+
+    per_task = [
+        metrics.probability_of_improvement(np.asarray(x[task], float)[:, None], np.asarray(y[task], float)[:, None])
+        for task in sorted(set(x) & set(y))
+    ]
+    return float(np.mean(per_task)) if per_task else float("nan")
+
+
+def stratified_bootstrap_interval(
+    statistic: Callable[..., float], samples: Sequence[Mapping[str, np.ndarray]], reps: int, seed: int
+) -> tuple[float, float]:
+    """95% interval of ``statistic(*samples)`` under the stratified bootstrap (Agarwal et al., 2021): each
+    sample's runs resampled with replacement within each task.
+
+    :param samples: ``{task: scores of the runs}`` per argument of ``statistic``
+    """
+    rng = np.random.default_rng(seed)
+    values = []
+    for _ in range(reps):
+        drawn = [
+            {task: runs[rng.integers(0, len(runs), len(runs))] for task, runs in sample.items()} for sample in samples
+        ]
+        values.append(statistic(*drawn))
+    low, high = np.nanpercentile(values, [2.5, 97.5])
     return float(low), float(high)
+
+
+def _by_task(matrix: np.ndarray) -> dict[str, np.ndarray]:
+    return {str(task): matrix[:, task] for task in range(matrix.shape[1])}
+
+
+def pooled_interquartile_mean(sample: Mapping[str, np.ndarray]) -> float:
+    """:func:`interquartile_mean` of the runs of every task of ``{task: scores of the runs}`` together."""
+    return interquartile_mean(np.concatenate(list(sample.values())))
 
 
 def aggregate_metrics(
@@ -326,18 +366,15 @@ def aggregate_metrics(
     :param seed: seed of the bootstrap
     :return: ``(iqm_rows, improvement_rows)``
     """
-    from rliable import metrics
-
     runs = scored_runs(runs)
     metric = available_metric(runs, metric)
     scores = final_scores(runs, metric)
     source = runs[0].source
-    rng = np.random.default_rng(seed)
     iqm_rows = []
     for algo, matrix in scores.items():
-        low, high = _stratified_bootstrap_ci(matrix, reps, rng)
+        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [_by_task(matrix)], reps, seed)
         iqm_rows.append(
-            dict(algo=algo, metric=metric, iqm=float(metrics.aggregate_iqm(matrix)), ci_low=low, ci_high=high,
+            dict(algo=algo, metric=metric, iqm=interquartile_mean(matrix), ci_low=low, ci_high=high,
                  mean=float(matrix.mean()), n_runs=matrix.shape[0], n_envs=matrix.shape[1], source=source)
         )
     improvement_rows = [
@@ -345,7 +382,7 @@ def aggregate_metrics(
             algo_x=x,
             algo_y=y,
             metric=metric,
-            probability_of_improvement=float(metrics.probability_of_improvement(scores[x], scores[y])),
+            probability_of_improvement=probability_of_improvement(_by_task(scores[x]), _by_task(scores[y])),
             source=source,
         )
         for x in scores
