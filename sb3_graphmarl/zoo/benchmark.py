@@ -182,13 +182,15 @@ def _team_size(n_agents: int) -> Setting:
 
 #: One factor each, changed from the ``mpe_cpu`` profile (whose recorded MAAC runs settle where every agent
 #: drives to the centre of the formation): the ``soft_ac_plateau`` suite's variants, as ``-params`` values.
+#: The actor also reads the agent's entity graph (its teammates' and the landmarks' offsets), no agent ids.
+TEAMMATES = (
+    "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
+    "'obs', 'entities', 'entity_mask', 'entity_group')))"
+)
 PLATEAU_FACTORS: dict[str, tuple[str, ...]] = {
     "cpu": (),
     "ids": ("policy_kwargs:dict(agent_id=True)",),
-    "teammates": (
-        "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
-        "'obs', 'entities', 'entity_mask', 'entity_group')))",
-    ),
+    "teammates": (TEAMMATES,),
     "centred": ("reward_centering:True",),
     "no_decay": ("policy_kwargs:dict(agent_id=False, critic_weight_decay=0.0)",),
     "auto_alpha": ("ent_coef:'auto'",),
@@ -200,21 +202,18 @@ PLATEAU_FACTORS: dict[str, tuple[str, ...]] = {
         "'obs', 'entities', 'entity_mask', 'entity_group')))",
     ),
     "teammates_centred": (
-        "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
-        "'obs', 'entities', 'entity_mask', 'entity_group')))",
+        TEAMMATES,
         "reward_centering:True",
     ),
     # The combined variant with four updates per step of the 12 teams: the same team steps, four times the
     # gradient steps (on-policy PPO's 5 epochs over each rollout reuse its data too).
     "teammates_centred_4updates": (
-        "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
-        "'obs', 'entities', 'entity_mask', 'entity_group')))",
+        TEAMMATES,
         "reward_centering:True",
         "gradient_steps:4",
     ),
     "teammates_4updates": (
-        "policy_kwargs:dict(agent_id=False, features_extractor_kwargs=dict(keys=("
-        "'obs', 'entities', 'entity_mask', 'entity_group')))",
+        TEAMMATES,
         "gradient_steps:4",
     ),
     "maac_script": (
