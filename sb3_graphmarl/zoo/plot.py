@@ -370,9 +370,10 @@ def aggregate_metrics(
     metric = available_metric(runs, metric)
     scores = final_scores(runs, metric)
     source = runs[0].source
+    by_task = {algo: _by_task(matrix) for algo, matrix in scores.items()}
     iqm_rows = []
     for algo, matrix in scores.items():
-        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [_by_task(matrix)], reps, seed)
+        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [by_task[algo]], reps, seed)
         iqm_rows.append(
             dict(algo=algo, metric=metric, iqm=interquartile_mean(matrix), ci_low=low, ci_high=high,
                  mean=float(matrix.mean()), n_runs=matrix.shape[0], n_envs=matrix.shape[1], source=source)
@@ -382,7 +383,7 @@ def aggregate_metrics(
             algo_x=x,
             algo_y=y,
             metric=metric,
-            probability_of_improvement=probability_of_improvement(_by_task(scores[x]), _by_task(scores[y])),
+            probability_of_improvement=probability_of_improvement(by_task[x], by_task[y]),
             source=source,
         )
         for x in scores
