@@ -428,6 +428,24 @@ def _fake_run(root: Path, algo: str, env: str, run_id: int, wins: np.ndarray) ->
              successes=successes)
 
 
+def test_aggregates_score_every_run_of_uneven_seed_counts_and_name_the_envs_left_out(tmp_path):
+    # 3 runs on one map and 2 on the other for "a", 1 and 2 for "b", and a map only "a" has
+    finals = {("a", "m1"): [0.0, 0.5, 1.0], ("a", "m2"): [0.25, 1.0], ("b", "m1"): [0.5], ("b", "m2"): [0.0, 1.0]}
+    for (algo, env), values in finals.items():
+        for run_id, final in enumerate(values, 1):
+            _fake_run(tmp_path, algo, env, run_id, np.array([0.0, final]))
+    _fake_run(tmp_path, "a", "m3", 1, np.array([0.0, 1.0]))
+    with pytest.warns(UserWarning, match=r"'m3': \['a'\]"):
+        iqm_rows, improvement = aggregate_metrics(load_runs([str(tmp_path)]), "win", reps=20)
+    iqm = {row["algo"]: row for row in iqm_rows}
+    a_finals = finals["a", "m1"] + finals["a", "m2"]
+    assert (iqm["a"]["n_runs"], iqm["a"]["n_envs"], iqm["b"]["n_runs"]) == (5, 2, 3)
+    assert iqm["a"]["mean"] == pytest.approx(np.mean(a_finals))
+    # per map, the fraction of (a, b) run pairs where a is higher (ties one half): m1 1.5/3, m2 2.5/4
+    poi = {(row["algo_x"], row["algo_y"]): row["probability_of_improvement"] for row in improvement}
+    assert poi["a", "b"] == pytest.approx((0.5 + 0.625) / 2)
+
+
 def test_the_aggregate_statistics_are_rliables_on_ragged_groups_of_runs():
     from scipy.stats import trim_mean
 

@@ -407,6 +407,10 @@ def test_a_record_keeps_the_training_log_and_the_report_reads_its_clock_from_it(
     assert str(packed) in copied
     with benchmark.open_train_log(str(packed)) as handle:
         assert handle.read() == log_text
+    first = packed.read_bytes()
+    time.sleep(1.1)  # a gzip header's time is in whole seconds
+    benchmark.record_run(row, str(logs), str(record))
+    assert packed.read_bytes() == first  # recorded again (a resumed grid takes its finished cells): no change
     (recorded,) = report.collect([str(record / setting)])
     assert (recorded["seed"], recorded["final_win"], recorded["hours"]) == (1, 0.75, round(40 / 3600, 2))
     assert recorded["env_steps_per_s"] == 5.0  # 200 steps in 40 s of training

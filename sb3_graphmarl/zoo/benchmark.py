@@ -595,8 +595,10 @@ def record_run(row: dict[str, object], log_folder: str, record_folder: str) -> l
     if os.path.isfile(train_log):
         target = os.path.join(record_folder, os.path.dirname(relative), os.path.basename(train_log)) + ".gz"
         os.makedirs(os.path.dirname(target), exist_ok=True)
-        with open(train_log, "rb") as source, gzip.open(target, "wb") as packed:
-            shutil.copyfileobj(source, packed)
+        # no name or time in the gzip header: recording the same log again gives the same bytes
+        with open(train_log, "rb") as source, open(target, "wb") as raw:
+            with gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as packed:
+                shutil.copyfileobj(source, packed)
         copied.append(target)
     return copied
 

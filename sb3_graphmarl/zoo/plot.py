@@ -283,11 +283,10 @@ def scored_runs(runs: Sequence[Run]) -> list[Run]:
     return [run for run in runs if run.source == source]
 
 
-def final_scores(runs: Sequence[Run], metric: str) -> dict[str, np.ndarray]:
-    """Per algorithm a ``(n_runs, n_envs)`` matrix of final values (envs every algorithm has, sorted).
-
-    Runs beyond the smallest count of any (algorithm, env) are dropped so the matrices are rectangular,
-    as rliable's metrics need.
+def final_scores(runs: Sequence[Run], metric: str) -> dict[str, dict[str, np.ndarray]]:
+    """Per algorithm and env the final values of every run, ``{algo: {env: (n_runs,)}}``, on the envs every
+    algorithm has (an env that some algorithm lacks cannot enter a comparison and is left out with a
+    warning). The run counts may differ between algorithms and envs: the aggregates take groups of any size.
 
     :param runs: runs of one source (see :func:`scored_runs`)
     """
@@ -295,12 +294,15 @@ def final_scores(runs: Sequence[Run], metric: str) -> dict[str, np.ndarray]:
         raise ValueError("final scores of test evaluations and of training episodes cannot be pooled")
     groups = {(algo, env): group for (algo, env, _), group in _groups(runs).items()}
     algos = sorted({algo for algo, _ in groups})
-    envs = sorted(env for env in {env for _, env in groups} if all((algo, env) in groups for algo in algos))
+    all_envs = sorted({env for _, env in groups})
+    envs = [env for env in all_envs if all((algo, env) in groups for algo in algos)]
     if not envs:
         raise ValueError("No env has runs of every algorithm: nothing to aggregate")
-    n_runs = min(len(groups[algo, env]) for algo in algos for env in envs)
+    if len(envs) < len(all_envs):
+        left_out = {env: sorted(algo for algo in algos if (algo, env) in groups) for env in all_envs if env not in envs}
+        warnings.warn(f"aggregates leave out the envs not every algorithm has (env: algorithms with runs): {left_out}")
     return {
-        algo: np.array([[groups[algo, env][i].values[metric][-1] for env in envs] for i in range(n_runs)])
+        algo: {env: np.array([run.values[metric][-1] for run in groups[algo, env]]) for env in envs}
         for algo in algos
     }
 
@@ -348,10 +350,6 @@ def stratified_bootstrap_interval(
     return float(low), float(high)
 
 
-def _by_task(matrix: np.ndarray) -> dict[str, np.ndarray]:
-    return {str(task): matrix[:, task] for task in range(matrix.shape[1])}
-
-
 def pooled_interquartile_mean(sample: Mapping[str, np.ndarray]) -> float:
     """:func:`interquartile_mean` of the runs of every task of ``{task: scores of the runs}`` together."""
     return interquartile_mean(np.concatenate(list(sample.values())))
@@ -360,7 +358,9 @@ def pooled_interquartile_mean(sample: Mapping[str, np.ndarray]) -> float:
 def aggregate_metrics(
     runs: Sequence[Run], metric: str = "win", reps: int = 2000, seed: int = 0
 ) -> tuple[list[dict], list[dict]]:
-    """IQM with a 95% stratified-bootstrap interval per algorithm, and pairwise probabilities of improvement.
+    """IQM with a 95% stratified-bootstrap interval per algorithm, and pairwise probabilities of improvement,
+    over the final values of every run on the envs all algorithms have (see :func:`final_scores`); an IQM
+    row's ``n_runs`` counts its runs on all those envs together.
 
     :param reps: bootstrap resamples
     :param seed: seed of the bootstrap
@@ -370,20 +370,20 @@ def aggregate_metrics(
     metric = available_metric(runs, metric)
     scores = final_scores(runs, metric)
     source = runs[0].source
-    by_task = {algo: _by_task(matrix) for algo, matrix in scores.items()}
     iqm_rows = []
-    for algo, matrix in scores.items():
-        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [by_task[algo]], reps, seed)
+    for algo, by_env in scores.items():
+        low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [by_env], reps, seed)
+        pooled = np.concatenate(list(by_env.values()))
         iqm_rows.append(
-            dict(algo=algo, metric=metric, iqm=interquartile_mean(matrix), ci_low=low, ci_high=high,
-                 mean=float(matrix.mean()), n_runs=matrix.shape[0], n_envs=matrix.shape[1], source=source)
+            dict(algo=algo, metric=metric, iqm=interquartile_mean(pooled), ci_low=low, ci_high=high,
+                 mean=float(pooled.mean()), n_runs=len(pooled), n_envs=len(by_env), source=source)
         )
     improvement_rows = [
         dict(
             algo_x=x,
             algo_y=y,
             metric=metric,
-            probability_of_improvement=probability_of_improvement(by_task[x], by_task[y]),
+            probability_of_improvement=probability_of_improvement(scores[x], scores[y]),
             source=source,
         )
         for x in scores
@@ -438,7 +438,7 @@ def plot_command(argv: Sequence[str] | None = None) -> None:
     write_csv(iqm_rows, f"{stem}_iqm.csv")
     for row in iqm_rows:
         interval = f"[{row['ci_low']:.3f}, {row['ci_high']:.3f}]"
-        print(f"  {row['algo']}: IQM {row['iqm']:.3f} {interval} over {row['n_runs']} runs x {row['n_envs']} envs")
+        print(f"  {row['algo']}: IQM {row['iqm']:.3f} {interval} over {row['n_runs']} runs on {row['n_envs']} envs")
     if improvement_rows:
         write_csv(improvement_rows, f"{stem}_improvement.csv")
         for row in improvement_rows:
