@@ -36,7 +36,6 @@ from sb3_graphmarl.mahgac.joint_learners import JointTransitionAlgorithm
 from sb3_graphmarl.nn.dgn import relation_kl
 
 
-
 def q_learning_targets(
     rewards: th.Tensor, agent_dones: th.Tensor, next_values: th.Tensor, gamma: float
 ) -> th.Tensor:
