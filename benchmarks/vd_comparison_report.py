@@ -13,6 +13,11 @@ different points are compared at one budget). It writes ``<out>.md`` with
 * per pair of algorithms: the probability of improvement ``P(X > Y)``, the Mann-Whitney statistic averaged
   over the maps (ties count one half), and its interval;
 
+* per run (map, algorithm, seed): the steps it reached, its test win rate at 500k and 1M steps, its last
+  test, the mean and least test from 1M steps on, the first steps at 50% and 80%, and whether it finished
+  (a ``benchmark --record`` copy, with its ``benchmark_row.json``) or not (an interim copy: cut off, or
+  still training); this table is of the whole runs, also with ``--at-steps``;
+
 and ``<out>_curves.png``, the test win rate curves per map (the mean over seeds and each run).
 
 The statistics are those of ``zoo plot`` (:mod:`sb3_graphmarl.zoo.plot`, rliable's definitions), on runs that
@@ -31,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sb3_graphmarl.zoo.benchmark import combat_map, newest_runs
+from sb3_graphmarl.zoo.benchmark import combat_map, first_step_at, newest_runs
 from sb3_graphmarl.zoo.plot import (
     pooled_interquartile_mean, probability_of_improvement, stratified_bootstrap_interval,
 )
@@ -39,12 +44,14 @@ from sb3_graphmarl.zoo.plot import (
 
 class Run(NamedTuple):
     """One run's test curve: its label (algorithm, and setting for an ablation grid), map, evaluation steps
-    and test win rates."""
+    and test win rates, its seed and whether it finished (its folder holds the run's ``benchmark_row.json``)."""
 
     label: str
     map: str
     steps: np.ndarray
     rates: np.ndarray
+    seed: int
+    finished: bool
 
 
 def load_runs(
@@ -57,7 +64,7 @@ def load_runs(
     run's evaluations up to that step, and none of the runs that have not reached it."""
     runs = []
     for folder in folders:
-        for (setting, _, algo, env), run in sorted(newest_runs(folder).items()):
+        for (setting, seed_folder, algo, env), run in sorted(newest_runs(folder).items()):
             name = combat_map(env)
             if (algos and algo not in algos) or (maps and name not in maps):
                 continue
@@ -68,7 +75,9 @@ def load_runs(
                     continue
                 rates, steps = rates[steps <= at_steps], steps[steps <= at_steps]
             if rates.size:
-                runs.append(Run(algo + (f" ({setting})" if setting else ""), name, steps, rates))
+                label = algo + (f" ({setting})" if setting else "")
+                finished = os.path.isfile(os.path.join(run, "benchmark_row.json"))
+                runs.append(Run(label, name, steps, rates, int(seed_folder.split("_")[1]), finished))
     return runs
 
 
@@ -110,6 +119,45 @@ def plot_curves(runs: list[Run], out: str) -> None:
         axis.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(f"{out}_curves.png", dpi=110)
+
+
+def _percent(rate: float) -> str:
+    return f"{100 * rate:.0f}%" if rate == round(rate, 2) else f"{100 * rate:.1f}%"
+
+
+def _steps(n: int) -> str:
+    """``1.2M``, ``440k`` or ``1,234``."""
+    if n >= 1_000_000 and n % 100_000 == 0:
+        return f"{n / 1e6:g}M"
+    return f"{n // 1000}k" if n >= 1000 and n % 1000 == 0 else f"{n:,}"
+
+
+def runs_table(runs: list[Run], at: tuple[int, int] = (500_000, 1_000_000)) -> str:
+    """Markdown, one row per run (see the module docstring): ``at`` are the two steps of the "at" columns, the
+    second also where the "from" column starts."""
+    early, late = at
+    lines = [
+        f"| map | algorithm | seed | steps reached | at {_steps(early)} | at {_steps(late)} | last test "
+        f"| mean (least) from {_steps(late)} | first at 50% | first at 80% | state |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for run in sorted(runs, key=lambda run: (run.map, run.label, run.seed)):
+        def at_step(step: int) -> str:
+            before = run.steps <= step
+            return _percent(run.rates[before][-1]) if run.steps[-1] >= step and before.any() else ""
+
+        later = run.rates[run.steps >= late]
+        from_late = f"{_percent(later.mean())} ({_percent(later.min())})" if later.size else ""
+        first = [first_step_at(run.steps, run.rates, level) for level in (0.5, 0.8)]
+        reached = f"{int(run.steps[-1]):,}"
+        state = "finished" if run.finished else "not finished"
+        lines.append(
+            f"| {run.map} | {run.label} | {run.seed} | {reached} | {at_step(early)} | {at_step(late)} | "
+            f"{_percent(run.rates[-1])} | {from_late} | "
+            + " | ".join("" if step == "" else _steps(step) for step in first)
+            + f" | {state} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def report(
@@ -157,7 +205,8 @@ def main() -> None:
         raise SystemExit(f"no runs with evaluations under {args.log_folders} (after --algos/--maps/--at-steps)")
     scores, reached = collect(runs, args.last)
     plot_curves(runs, args.out)
-    text = report(scores, reached, args.reps, args.seed)
+    whole_runs = load_runs(args.log_folders, args.algos, args.maps)
+    text = report(scores, reached, args.reps, args.seed) + "\n" + runs_table(whole_runs)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.md", "w") as handle:
         handle.write(text)

@@ -472,6 +472,14 @@ def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(
     np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [0.375])  # seed 1 has not reached 200
     assert set(scores) == {"g2acg", "g2acg (heads1)"} and reached["g2acg"] == [200]
     assert "| g2acg | 1 (8m_vs_9m) | 200 |" in stats.report(scores, reached, reps=50, seed=0)
+    (tmp_path / "seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_2/benchmark_row.json").write_text("{}")
+    table = stats.runs_table(stats.load_runs([str(tmp_path)], maps=["8m_vs_9m"]), at=(200, 300)).splitlines()
+    assert table[0].startswith("| map | algorithm | seed | steps reached | at 200 | at 300 | last test | mean (least) from 300 |")
+    assert table[2:] == [
+        "| 8m_vs_9m | g2acg | 0 | 300 | 50% | 100% | 100% | 100% (100%) | 200 | 300 | finished |",
+        "| 8m_vs_9m | g2acg | 1 | 100 |  |  | 50% |  | 100 |  | not finished |",
+        "| 8m_vs_9m | g2acg (heads1) | 0 | 200 | 75% |  | 75% |  | 100 |  | not finished |",
+    ]
 
 
 def test_the_g2acg_ablation_changes_one_option_of_the_zoo_entry():
