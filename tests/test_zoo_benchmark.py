@@ -508,6 +508,22 @@ def test_the_g2acg_ablation_changes_one_option_of_the_zoo_entry():
     assert {options["n_layers"] for options in variants.values()} == {1, 2, 3, 4}
 
 
+def test_a_setting_runs_only_the_algorithms_it_is_defined_for():
+    plateau = dataclasses.replace(SUITES["soft_ac_plateau"], algos=("maac", "mahgac"), seeds=(0,))
+    centred = dataclasses.replace(plateau, settings=tuple(s for s in plateau.settings if s.name == "centred_4updates"))
+    commands = {cell.algo: cell.command for cell in benchmark.grid_cells(centred, "logs")}
+    assert commands["mahgac"][commands["mahgac"].index("--algo") + 1] == "mahgac"
+    for command in commands.values():  # the same team and factor for both soft actor-critics
+        assert list(command[command.index("--env-kwargs"):][:3]) == ["--env-kwargs", "N:3", "n_max:3"]
+        assert list(command[command.index("-params") + 1:][:2]) == ["reward_centering:True", "gradient_steps:4"]
+    # MAAC's actor inputs are not MAHGAC's: a mahgac run named "teammates" would train something else
+    teammates = dataclasses.replace(plateau, settings=tuple(s for s in plateau.settings if s.name == "teammates"))
+    with pytest.raises(ValueError, match=r"'teammates'.*not for \['mahgac'\]"):
+        benchmark.grid_cells(teammates, "logs")
+    with pytest.raises(ValueError, match=r"'heads1'.*not for \['qmix'\]"):
+        benchmark.grid_cells(dataclasses.replace(SUITES["g2acg_ablation"], algos=("g2acg", "qmix")), "logs")
+
+
 def test_a_fixed_length_plateau_variant_trains_to_the_time_limit_and_tests_as_the_others():
     one_seed = dict(seeds=(0,), envs=("graphmarl/PolygonFormation-v0",))
     cells = {cell.setting: cell.command for cell in benchmark.grid_cells(

@@ -216,6 +216,11 @@ PLATEAU_FACTORS: dict[str, tuple[str, ...]] = {
         TEAMMATES,
         "gradient_steps:4",
     ),
+    # For MAHGAC, whose HGAT actor reads the entity graph already: teammates_centred_4updates's counterpart.
+    "centred_4updates": (
+        "reward_centering:True",
+        "gradient_steps:4",
+    ),
     "maac_script": (
         "batch_size:1024", "tau:0.001", "gamma:0.99", "train_freq:8", "gradient_steps:4", "learning_starts:1000",
         "policy_kwargs:dict(agent_id=True)",
@@ -231,9 +236,13 @@ PLATEAU_TRAINING_EPISODES: dict[str, tuple[str, str]] = {
 
 
 def _plateau_factor(name: str, params: tuple[str, ...], training_env: tuple[str, ...] = ()) -> Setting:
+    """MAAC's runs of a plateau variant, and MAHGAC's where the variant leaves the policy's networks and inputs
+    alone (its ``policy_kwargs`` are MAAC's: agent ids, the actor's observation keys)."""
     team = ("N:3", "n_max:3")
     env = ("--env-kwargs", *team, *training_env, *(("--eval-env-kwargs", *team) if training_env else ()))
-    return Setting(name, (("maac", (*env, *(("-params", *params) if params else ()))),))
+    flags = (*env, *(("-params", *params) if params else ()))
+    algos = ("maac",) if any(param.startswith("policy_kwargs:") for param in params) else ("maac", "mahgac")
+    return Setting(name, tuple((algo, flags) for algo in algos))
 
 
 def _plateau_settings() -> tuple[Setting, ...]:
@@ -282,7 +291,8 @@ MPE_TEST = ("--eval-freq", "20000", "--eval-episodes", "100", "--n-eval-envs", "
 #: N = 3, 5, 10, 15) at a CPU budget of 100k team steps, with the ``mpe_cpu`` hyperparameters;
 #: ``mpe_baselines`` adds MADDPG, DGN and G2ANet to the first table at the same budget and protocol, each at
 #: its reference profile; ``soft_ac_plateau`` MAAC on the two formation tasks at N = 3 at that budget, one
-#: factor of :data:`PLATEAU_FACTORS` changed per variant.
+#: factor of :data:`PLATEAU_FACTORS` changed per variant (MAHGAC too with ``--algos mahgac``, on the variants
+#: that leave the policy's networks alone).
 SUITES: dict[str, Suite] = {
     "smoke": Suite(("qmix", "g2acg"), _combat("3m"), (0,), 2_000),
     "small": Suite(VD_ALGOS, _combat("3m", "8m"), (0, 1, 2), 100_000),
@@ -352,6 +362,14 @@ def grid_cells(
     if checkpoint_every < 0:
         raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
     sitting = ["--checkpoint-every", str(checkpoint_every)] if checkpoint_every else []
+    for setting in suite.settings:
+        missing = [algo for algo in suite.algos if setting.algo_args and algo not in dict(setting.algo_args)]
+        if missing:
+            raise ValueError(
+                f"the setting {setting.name!r} of suite {suite.name!r} is defined for "
+                f"{sorted(dict(setting.algo_args))}, not for {missing}: leave those out of --algos or the "
+                f"setting out of --settings"
+            )
     cells = []
     for env in suite.envs:
         for algo in suite.algos:
