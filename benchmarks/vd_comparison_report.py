@@ -9,7 +9,8 @@ evaluations up to ``S`` instead and leaves out the runs that have not reached it
 different points are compared at one budget). It writes ``<out>.md`` with
 
 * per algorithm (and setting, for an ablation grid: the folder's name; a run outside a setting folder is
-  the zoo's entry): runs, the steps they reached, IQM over all (map, seed) runs and its interval;
+  the zoo's entry): runs, the steps they reached, IQM over all (map, seed) runs and its interval, on the
+  maps that every algorithm has runs on (the others are named, and left out of both statistics);
 * per pair of algorithms: the probability of improvement ``P(X > Y)``, the Mann-Whitney statistic averaged
   over the maps (ties count one half), and its interval;
 
@@ -79,6 +80,16 @@ def load_runs(
                 finished = os.path.isfile(os.path.join(run, "benchmark_row.json"))
                 runs.append(Run(label, name, steps, rates, int(seed_folder.split("_")[1]), finished))
     return runs
+
+
+def on_shared_maps(runs: list[Run]) -> tuple[list[Run], list[str]]:
+    """The runs on the maps that every label has runs on, and the maps left out: an IQM pools a label's runs
+    over its maps, so labels scored on different maps would not be comparable."""
+    maps_of: dict[str, set[str]] = defaultdict(set)
+    for run in runs:
+        maps_of[run.label].add(run.map)
+    shared = set.intersection(*maps_of.values())
+    return [run for run in runs if run.map in shared], sorted(set().union(*maps_of.values()) - shared)
 
 
 def collect(
@@ -203,10 +214,14 @@ def main() -> None:
     runs = load_runs(args.log_folders, args.algos, args.maps, args.at_steps)
     if not runs:
         raise SystemExit(f"no runs with evaluations under {args.log_folders} (after --algos/--maps/--at-steps)")
-    scores, reached = collect(runs, args.last)
     plot_curves(runs, args.out)
+    scored, left_out = on_shared_maps(runs)
+    if not scored:
+        raise SystemExit("no map has runs of every algorithm (see --algos/--maps)")
+    note = f"Scored on the maps every algorithm has; left out: {', '.join(left_out)}.\n\n" if left_out else ""
+    scores, reached = collect(scored, args.last)
     whole_runs = load_runs(args.log_folders, args.algos, args.maps)
-    text = report(scores, reached, args.reps, args.seed) + "\n" + runs_table(whole_runs)
+    text = note + report(scores, reached, args.reps, args.seed) + "\n" + runs_table(whole_runs)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.md", "w") as handle:
         handle.write(text)

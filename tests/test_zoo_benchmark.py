@@ -472,6 +472,10 @@ def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(
     np.testing.assert_array_equal(scores["g2acg"]["8m_vs_9m"], [0.375])  # seed 1 has not reached 200
     assert set(scores) == {"g2acg", "g2acg (heads1)"} and reached["g2acg"] == [200]
     assert "| g2acg | 1 (8m_vs_9m) | 200 |" in stats.report(scores, reached, reps=50, seed=0)
+    scored, left_out = stats.on_shared_maps(stats.load_runs([str(tmp_path)]))
+    assert left_out == ["3s5z", "8m_vs_9m"] and scored == []  # qmix shares no map with g2acg
+    scored, left_out = stats.on_shared_maps(stats.load_runs([str(tmp_path)], algos=["g2acg"]))
+    assert left_out == [] and {run.map for run in scored} == {"8m_vs_9m"}
     (tmp_path / "seed_0/g2acg/graphmarl-Combat-8m_vs_9m-v0_2/benchmark_row.json").write_text("{}")
     table = stats.runs_table(stats.load_runs([str(tmp_path)], maps=["8m_vs_9m"]), at=(200, 300)).splitlines()
     assert table[0].startswith("| map | algorithm | seed | steps reached | at 200 | at 300 | last test | mean (least) from 300 |")
@@ -480,6 +484,9 @@ def test_the_comparison_report_scores_the_newest_run_of_each_cell_at_one_budget(
         "| 8m_vs_9m | g2acg | 1 | 100 |  |  | 50% |  | 100 |  | not finished |",
         "| 8m_vs_9m | g2acg (heads1) | 0 | 200 | 75% |  | 75% |  | 100 |  | not finished |",
     ]
+    run("seed_0/qmix/graphmarl-Combat-8m_vs_9m-v0_1", [1.0])
+    scored, left_out = stats.on_shared_maps(stats.load_runs([str(tmp_path)]))
+    assert left_out == ["3s5z"] and {(run.label, run.map) for run in scored if run.label == "qmix"} == {("qmix", "8m_vs_9m")}
 
 
 def test_the_g2acg_ablation_changes_one_option_of_the_zoo_entry():
