@@ -18,7 +18,10 @@ the 12 teams): batch 256, gamma 0.95, tau 0.005, learning rates 1e-3, temperatur
 ``reward_scale`` 100), a 200k replay, updates from 1024 transitions on; the reference's networks keep their
 script's widths (128, 4 attention heads). ``--script`` runs MAAC's own script instead (batch 1024, 4
 updates per 100 team steps, tau 0.001, gamma 0.99, a 1M replay). The reference keeps one actor per agent and
-per-agent critic encoders and heads, where ours shares them across the team.
+per-agent critic encoders and heads, where ours shares them across the team, and normalises the inputs
+of its actors and critic encoders with a BatchNorm without affine parameters, which ours does not
+(``--no-input-norm`` takes those out). Its critic reads what its actor reads, the entity graph included,
+where ours reads each agent's own observation (``--critic-own-obs``).
 
 Test protocol (the ``soft_ac_plateau`` suite's): every ``--eval-freq`` team steps and at the end, 100
 greedy episodes over 10 worlds that end on success; success rate, mean team return, and the mean matched
@@ -110,6 +113,27 @@ def evaluate(model, task: str, seed: int, episodes: int = 100, worlds: int = 10)
                 matched_over_centre=float(np.mean(ratios)))
 
 
+def without_input_norm(model) -> None:
+    """Replace the reference's input BatchNorm layers (its actors' and critics', ``norm_in=True``) by identities."""
+    for agent in model.agents:
+        agent.policy.in_fn = agent.target_policy.in_fn = th.nn.Identity()
+    for critic in (model.critic, model.target_critic):
+        for encoder in (*critic.critic_encoders, *critic.state_encoders):
+            for name in ("enc_bn", "s_enc_bn"):
+                if name in encoder._modules:
+                    encoder._modules[name] = th.nn.Identity()
+
+
+def critic_reads_own_observation(model, own_dim: int) -> None:
+    """Make the reference's critics read each agent's own observation only (its first ``own_dim`` inputs,
+    without the entity graph), as our MAAC's critic does."""
+    for critic in (model.critic, model.target_critic):
+        full_forward = critic.forward
+        critic.forward = lambda inps, *a, _forward=full_forward, **kw: _forward(
+            [(state[:, :own_dim], action) for state, action in inps], *a, **kw
+        )
+
+
 def train_reference(args: argparse.Namespace, seed: int) -> list[dict]:
     """One run of the reference; its evaluations as rows."""
     AttentionSAC, ReplayBuffer = load_reference(args.maac_repo)
@@ -124,12 +148,17 @@ def train_reference(args: argparse.Namespace, seed: int) -> list[dict]:
     inputs = agent_inputs(obs)
     n_agents, input_dim = inputs.shape[1:]
     n_actions = int(env.action_space.nvec[0])
-    sizes = [(input_dim, n_actions)] * n_agents
+    own_dim = obs["obs"].shape[-1]
+    sizes = [(own_dim if args.critic_own_obs else input_dim, n_actions)] * n_agents
     model = AttentionSAC(
         [dict(num_in_pol=input_dim, num_out_pol=n_actions)] * n_agents, sizes,
         gamma=settings["gamma"], tau=settings["tau"], pi_lr=args.learning_rate, q_lr=args.learning_rate,
         reward_scale=1.0 / args.temperature, pol_hidden_dim=128, critic_hidden_dim=128, attend_heads=4,
     )
+    if args.no_input_norm:
+        without_input_norm(model)
+    if args.critic_own_obs:
+        critic_reads_own_observation(model, own_dim)
     model.prep_rollouts(device="cpu")
     buffer = ReplayBuffer(settings["buffer_size"], n_agents, [input_dim] * n_agents, [n_actions] * n_agents)
     logger, rows, t, start = _NoLogger(), [], 0, time.perf_counter()
@@ -177,6 +206,10 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=1024, help="transitions before the first update")
     parser.add_argument("--eval-freq", type=int, default=20_000, help="team steps between tests")
     parser.add_argument("--script", action="store_true", help="MAAC's own script settings instead of ours")
+    parser.add_argument("--no-input-norm", action="store_true",
+                        help="without the reference's input BatchNorm (which our MAAC does not have)")
+    parser.add_argument("--critic-own-obs", action="store_true",
+                        help="the critic reads each agent's own observation only, as ours (not the entity graph)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", required=True, help="writes <out>.json (every test of every seed)")
     args = parser.parse_args()
@@ -184,7 +217,9 @@ def main() -> None:
     rows = [row for seed in args.seeds for row in train_reference(args, seed)]
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(f"{args.out}.json", "w") as handle:
-        json.dump(dict(task=args.task, settings="script" if args.script else "ours", args=vars(args), tests=rows),
+        json.dump(dict(task=args.task, settings="script" if args.script else "ours",
+                       input_norm=not args.no_input_norm, critic_reads="obs" if args.critic_own_obs else "obs+entities",
+                       args=vars(args), tests=rows),
                   handle, indent=1)
 
 
