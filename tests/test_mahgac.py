@@ -119,6 +119,24 @@ def test_critic_depends_on_the_other_agents_actions_not_on_its_own(graph_env):
         assert not th.allclose(model.critic(obs, other)[:, 0], base[:, 0])
 
 
+@pytest.mark.parametrize("keys", [("obs",), ("obs", "entities")])
+def test_maacs_critic_reads_each_agent_as_its_actor_does(graph_env, keys):
+    extractor = {**SMALL_POLICIES[MAAC]["features_extractor_kwargs"], "keys": keys}
+    model = small_model(MAAC, graph_env, policy_kwargs={**SMALL_POLICIES[MAAC], "features_extractor_kwargs": extractor})
+    assert model.critic.input_keys == keys
+    obs = model.policy.prepare_observations(to_tensors(graph_env.reset()))
+    entity_width = int(np.prod(obs["entities"].shape[2:]))
+    width = obs["obs"].shape[-1] + (entity_width if "entities" in keys else 0)
+    assert model.critic.state_encoder[0].in_features == width
+    actions = th.zeros(2, 3, dtype=th.long)
+    moved = dict(obs, entities=obs["entities"].clone())
+    moved["entities"][:, 0] += 0.5  # what agent 0 sees of the others and the landmarks, its own obs kept
+    with th.no_grad():
+        changed = not th.allclose(model.critic(moved, actions)[:, 0], model.critic(obs, actions)[:, 0])
+        assert changed == ("entities" in keys)
+        assert changed == (not th.allclose(model.actor(moved)[:, 0], model.actor(obs)[:, 0]))
+
+
 @pytest.mark.parametrize("fixed_private_layout", [False, True])
 def test_node_wise_hgat_equals_hgat_with_each_agent_as_query(fixed_private_layout):
     th.manual_seed(0)

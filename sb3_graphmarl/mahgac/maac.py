@@ -17,8 +17,8 @@ class MAAC(MultiAgentSoftAC):
     The trainer, its losses and its defaults (MAAC's training-script values) are those of
     :class:`~sb3_graphmarl.mahgac.soft_ac.MultiAgentSoftAC` (see it for the parameters); the networks are
     ``"AttentionPolicy"`` (:class:`~sb3_graphmarl.mahgac.policies.MAACPolicy`): the actor reads each
-    agent's flat observation, and the critic attends over the other agents' (observation, action)
-    embeddings in one level, without entity groups.
+    agent's flat observation, and the critic, from the same observations, attends over the other agents'
+    (observation, action) embeddings in one level, without entity groups.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"AttentionPolicy": MAACPolicy}

@@ -12,7 +12,8 @@ the counterfactual baseline ``sum_a' pi(a'|o_i) Q_i(o, (a', a_-i))``.
   agent's observation and whose groups are the other agents' (observation, action) embeddings
   (``teammates``) plus the non-agent groups of the agent's entity graph (landmarks, prey, obstacles).
 * :class:`MAACPolicy` (alias ``"AttentionPolicy"``): MAAC's MLP actor and flat (single-level)
-  multi-head attention critic over the other agents' (observation, action) embeddings.
+  multi-head attention critic over the other agents' (observation, action) embeddings, both reading the
+  same per-agent observation.
 """
 
 from __future__ import annotations
@@ -85,6 +86,15 @@ def state_action_nodes(obs: th.Tensor, actions: th.Tensor, alive: th.Tensor, n_a
     """
     one_hot = F.one_hot(actions.long(), n_actions).to(obs.dtype) * alive.unsqueeze(-1).to(obs.dtype)
     return th.cat([obs, one_hot], dim=-1)
+
+
+def agent_inputs(obs: dict[str, th.Tensor], keys: tuple[str, ...]) -> th.Tensor:
+    """``(B, N, d)``: each agent's entries ``keys`` of the prepared joint observations, flattened and
+    concatenated (as float), the layout :class:`~sb3_graphmarl.common.extractors.GlobalStateExtractor`
+    reads one agent's observation in."""
+    if keys == ("obs",):
+        return obs["obs"]
+    return th.cat([obs[key].flatten(2).float() for key in keys], dim=-1)
 
 
 def others_visible(alive: th.Tensor) -> th.Tensor:
@@ -222,6 +232,8 @@ class AttentionCritic(nn.Module):
     :param activation_fn: non-linearity
     :param net_arch: hidden layers of the Q head
     :param n_agent_ids: append a one-hot agent id of this size to the Q head's input (0: none)
+    :param input_keys: the per-agent observation keys an agent's ``o_i`` is made of, each flattened and
+        concatenated in this order (``obs_dim`` is their total size)
     """
 
     def __init__(
@@ -233,10 +245,12 @@ class AttentionCritic(nn.Module):
         activation_fn: type[nn.Module] = nn.LeakyReLU,
         net_arch: list[int] | None = None,
         n_agent_ids: int = 0,
+        input_keys: tuple[str, ...] = ("obs",),
     ) -> None:
         super().__init__()
         if hidden_dim % n_heads != 0:
             raise ValueError(f"hidden_dim={hidden_dim} must be divisible by n_heads={n_heads}")
+        self.input_keys = tuple(input_keys)
         self.n_actions, self.n_heads, self.head_dim = n_actions, n_heads, hidden_dim // n_heads
         self.state_encoder = nn.Sequential(nn.Linear(obs_dim, hidden_dim), activation_fn())
         self.state_action_encoder = nn.Sequential(nn.Linear(obs_dim + n_actions, hidden_dim), activation_fn())
@@ -261,8 +275,9 @@ class AttentionCritic(nn.Module):
         :return: ``(B, N, A)`` values of each agent's actions given the others' ``actions`` (and the penalty)
         """
         alive = obs["alive"]
-        states = self.state_encoder(obs["obs"])
-        embeddings = self.state_action_encoder(state_action_nodes(obs["obs"], actions, alive, self.n_actions))
+        inputs = agent_inputs(obs, self.input_keys)
+        states = self.state_encoder(inputs)
+        embeddings = self.state_action_encoder(state_action_nodes(inputs, actions, alive, self.n_actions))
         query, key, value = (
             self._heads(self.selector(states)),
             self._heads(self.key(embeddings)),
@@ -527,6 +542,8 @@ class MAHGACPolicy(MultiAgentSoftACPolicy):
 class MAACPolicy(MultiAgentSoftACPolicy):
     """MAAC's networks: an MLP actor over the agent's flat observation (two hidden layers of 128 and the
     output layer) and the flat attention critic :class:`AttentionCritic`; alias ``"AttentionPolicy"``.
+    As in MAAC, the critic encodes each agent's observation as that agent's actor reads it: the actor
+    extractor's ``keys`` (``features_extractor_kwargs=dict(keys=(...))``; default ``("obs",)``).
 
     :param critic_kwargs: kwargs of :class:`AttentionCritic` (``hidden_dim``, ``n_heads``, ``net_arch``)
     """
@@ -555,6 +572,15 @@ class MAACPolicy(MultiAgentSoftACPolicy):
         )
 
     def make_critic(self) -> nn.Module:
-        kwargs: dict[str, Any] = {"activation_fn": self.activation_fn, "n_agent_ids": self.n_agent_ids}
+        # MAAC's critic encodes each agent's observation as that agent's actor reads it.
+        keys = tuple(self.features_extractor_kwargs.get("keys", ("obs",)))
+        space = self.agent_observation_space()
+        missing = [key for key in keys if key not in space.spaces]
+        if missing:
+            raise KeyError(f"the actor's observation keys {list(keys)} name {missing}, not in {list(space.spaces)}")
+        kwargs: dict[str, Any] = {
+            "activation_fn": self.activation_fn, "n_agent_ids": self.n_agent_ids, "input_keys": keys,
+        }
         kwargs.update(self.critic_kwargs)
-        return AttentionCritic(self.obs_dim, self.n_actions, **kwargs)
+        input_dim = sum(int(np.prod(space[key].shape)) for key in kwargs["input_keys"])
+        return AttentionCritic(input_dim, self.n_actions, **kwargs)
