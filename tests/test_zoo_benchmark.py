@@ -560,3 +560,18 @@ def test_settings_pick_variants_of_a_suite(tmp_path, capsys):
             ["--suite", "soft_ac_plateau", "--settings", "tammates", "--status", "-f", str(tmp_path)]
         )
     assert "['tammates'] are not variants of the suite" in capsys.readouterr().err
+
+
+def test_the_maac_cross_check_names_a_wrong_clone_and_feeds_each_agent_its_entity_graph(tmp_path):
+    cross_check = _benchmark_script("cross_check_maac")
+    with pytest.raises(SystemExit, match="not a clone of shariqiqbal2810/MAAC"):
+        cross_check.load_reference(str(tmp_path))
+    from sb3_graphmarl.adapters import make_joint_vec_env
+
+    env = make_joint_vec_env("graphmarl/PolygonFormation-v0", n_envs=2, seed=0, env_kwargs=dict(N=3, n_max=3))
+    obs = env.reset()
+    env.close()
+    inputs = cross_check.agent_inputs(obs)
+    assert inputs.shape == (2, 3, obs["obs"].shape[-1] + int(np.prod(obs["entities"].shape[2:])))
+    np.testing.assert_array_equal(inputs[1, 2, :6], obs["obs"][1, 2])
+    np.testing.assert_array_equal(inputs[1, 2, 6:], obs["entities"][1, 2].ravel())
