@@ -573,14 +573,15 @@ class MAACPolicy(MultiAgentSoftACPolicy):
 
     def make_critic(self) -> nn.Module:
         # MAAC's critic encodes each agent's observation as that agent's actor reads it.
-        keys = tuple(self.features_extractor_kwargs.get("keys", ("obs",)))
-        space = self.agent_observation_space()
-        missing = [key for key in keys if key not in space.spaces]
-        if missing:
-            raise KeyError(f"the actor's observation keys {list(keys)} name {missing}, not in {list(space.spaces)}")
         kwargs: dict[str, Any] = {
-            "activation_fn": self.activation_fn, "n_agent_ids": self.n_agent_ids, "input_keys": keys,
+            "activation_fn": self.activation_fn,
+            "n_agent_ids": self.n_agent_ids,
+            "input_keys": tuple(self.features_extractor_kwargs.get("keys", ("obs",))),
         }
         kwargs.update(self.critic_kwargs)
+        space = self.agent_observation_space()
+        missing = [key for key in kwargs["input_keys"] if key not in space.spaces]
+        if missing:
+            raise KeyError(f"the critic's input keys {list(kwargs['input_keys'])} name {missing}, not in {list(space.spaces)}")
         input_dim = sum(int(np.prod(space[key].shape)) for key in kwargs["input_keys"])
         return AttentionCritic(input_dim, self.n_actions, **kwargs)
