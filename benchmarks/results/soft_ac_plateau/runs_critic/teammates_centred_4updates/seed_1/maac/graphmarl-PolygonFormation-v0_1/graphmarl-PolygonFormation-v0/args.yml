@@ -1,0 +1,97 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - maac
+  - - conf_file
+    - zoo/maac_mpe_cpu.yml
+  - - device
+    - auto
+  - - env
+    - graphmarl/PolygonFormation-v0
+  - - env_kwargs
+    - N: 3
+      n_max: 3
+  - - eval_env_kwargs
+    - null
+  - - eval_episodes
+    - 100
+  - - eval_freq
+    - 20000
+  - - gym_packages
+    - []
+  - - hyperparams
+    - gradient_steps: 4
+      policy_kwargs:
+        agent_id: false
+        features_extractor_kwargs:
+          keys: !!python/tuple
+          - obs
+          - entities
+          - entity_mask
+          - entity_group
+      reward_centering: true
+  - - log_folder
+    - logs/soft_ac_plateau_critic/teammates_centred_4updates/seed_1
+  - - log_interval
+    - -1
+  - - max_total_trials
+    - null
+  - - n_eval_envs
+    - 10
+  - - n_evaluations
+    - null
+  - - n_jobs
+    - 1
+  - - n_startup_trials
+    - 10
+  - - n_timesteps
+    - 100000
+  - - n_trials
+    - 500
+  - - no_optim_plots
+    - false
+  - - num_threads
+    - 1
+  - - optimization_log_path
+    - null
+  - - optimize_hyperparameters
+    - false
+  - - progress
+    - false
+  - - pruner
+    - median
+  - - sampler
+    - tpe
+  - - save_freq
+    - -1
+  - - save_replay_buffer
+    - false
+  - - seed
+    - 1
+  - - storage
+    - null
+  - - study_name
+    - null
+  - - tensorboard_log
+    - ''
+  - - track
+    - false
+  - - trained_agent
+    - ''
+  - - trial_id
+    - null
+  - - truncate_last_trajectory
+    - true
+  - - uuid
+    - false
+  - - vec_env
+    - dummy
+  - - verbose
+    - 1
+  - - wandb_entity
+    - null
+  - - wandb_group
+    - null
+  - - wandb_project_name
+    - sb3
+  - - wandb_tags
+    - []

@@ -1,0 +1,37 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 256
+  - - buffer_size
+    - 200000
+  - - ent_coef
+    - 0.01
+  - - gamma
+    - 0.95
+  - - gradient_steps
+    - 4
+  - - learning_rate
+    - 0.001
+  - - learning_starts
+    - 1024
+  - - n_envs
+    - 12
+  - - n_timesteps
+    - 1000000.0
+  - - policy
+    - AttentionPolicy
+  - - policy_kwargs
+    - agent_id: false
+      features_extractor_kwargs:
+        keys: !!python/tuple
+        - obs
+        - entities
+        - entity_mask
+        - entity_group
+  - - reward_centering
+    - true
+  - - reward_scaling
+    - true
+  - - tau
+    - 0.005
+  - - train_freq
+    - 1
