@@ -39,7 +39,7 @@ import numpy as np
 
 from sb3_graphmarl.zoo.benchmark import combat_map, first_step_at, newest_runs
 from sb3_graphmarl.zoo.plot import (
-    pooled_interquartile_mean, probability_of_improvement, stratified_bootstrap_interval,
+    pooled_interquartile_mean, probability_of_improvement, shared_tasks, stratified_bootstrap_interval,
 )
 
 
@@ -88,8 +88,8 @@ def on_shared_maps(runs: list[Run]) -> tuple[list[Run], list[str]]:
     maps_of: dict[str, set[str]] = defaultdict(set)
     for run in runs:
         maps_of[run.label].add(run.map)
-    shared = set.intersection(*maps_of.values())
-    return [run for run in runs if run.map in shared], sorted(set().union(*maps_of.values()) - shared)
+    shared, left_out = shared_tasks(maps_of)
+    return [run for run in runs if run.map in shared], left_out
 
 
 def collect(

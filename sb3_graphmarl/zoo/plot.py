@@ -23,7 +23,7 @@ import csv
 import glob
 import os
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -283,6 +283,17 @@ def scored_runs(runs: Sequence[Run]) -> list[Run]:
     return [run for run in runs if run.source == source]
 
 
+def shared_tasks(tasks: Mapping[str, Iterable[str]]) -> tuple[list[str], list[str]]:
+    """The tasks every algorithm has runs on, and the others, both sorted: statistics that pool an
+    algorithm's runs over its tasks compare algorithms only on tasks all of them have.
+
+    :param tasks: ``{algorithm: the tasks it has runs on}``
+    """
+    sets = [set(names) for names in tasks.values()]
+    shared = set.intersection(*sets) if sets else set()
+    return sorted(shared), sorted(set().union(*sets) - shared)
+
+
 def final_scores(runs: Sequence[Run], metric: str) -> dict[str, dict[str, np.ndarray]]:
     """Per algorithm and env the final values of every run, ``{algo: {env: (n_runs,)}}``, on the envs every
     algorithm has (an env that some algorithm lacks cannot enter a comparison and is left out with a
@@ -294,12 +305,11 @@ def final_scores(runs: Sequence[Run], metric: str) -> dict[str, dict[str, np.nda
         raise ValueError("final scores of test evaluations and of training episodes cannot be pooled")
     groups = {(algo, env): group for (algo, env, _), group in _groups(runs).items()}
     algos = sorted({algo for algo, _ in groups})
-    all_envs = sorted({env for _, env in groups})
-    envs = [env for env in all_envs if all((algo, env) in groups for algo in algos)]
+    envs, others = shared_tasks({algo: [env for a, env in groups if a == algo] for algo in algos})
     if not envs:
         raise ValueError("No env has runs of every algorithm: nothing to aggregate")
-    if len(envs) < len(all_envs):
-        left_out = {env: sorted(algo for algo in algos if (algo, env) in groups) for env in all_envs if env not in envs}
+    if others:
+        left_out = {env: sorted(algo for algo in algos if (algo, env) in groups) for env in others}
         warnings.warn(f"aggregates leave out the envs not every algorithm has (env: algorithms with runs): {left_out}")
     return {
         algo: {env: np.array([run.values[metric][-1] for run in groups[algo, env]]) for env in envs}
@@ -375,7 +385,7 @@ def aggregate_metrics(
         low, high = stratified_bootstrap_interval(pooled_interquartile_mean, [by_env], reps, seed)
         pooled = np.concatenate(list(by_env.values()))
         iqm_rows.append(
-            dict(algo=algo, metric=metric, iqm=interquartile_mean(pooled), ci_low=low, ci_high=high,
+            dict(algo=algo, metric=metric, iqm=pooled_interquartile_mean(by_env), ci_low=low, ci_high=high,
                  mean=float(pooled.mean()), n_runs=len(pooled), n_envs=len(by_env), source=source)
         )
     improvement_rows = [
