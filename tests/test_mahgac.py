@@ -25,6 +25,7 @@ from sb3_graphmarl.mahgac.policies import (
     HGATCritic,
     MAACPolicy,
     MAHGACPolicy,
+    agent_inputs,
     others_visible,
     state_action_nodes,
 )
@@ -128,6 +129,10 @@ def test_maacs_critic_reads_each_agent_as_its_actor_does(graph_env, keys):
     entity_width = int(np.prod(obs["entities"].shape[2:]))
     width = obs["obs"].shape[-1] + (entity_width if "entities" in keys else 0)
     assert model.critic.state_encoder[0].in_features == width
+    # agent i's critic input is agent i's own entries (not another agent's, which attention would hide)
+    inputs = agent_inputs(obs, keys)
+    expected = [obs["obs"][1, 2]] + ([obs["entities"][1, 2].flatten()] if "entities" in keys else [])
+    th.testing.assert_close(inputs[1, 2], th.cat(expected))
     actions = th.zeros(2, 3, dtype=th.long)
     moved = dict(obs, entities=obs["entities"].clone())
     moved["entities"][:, 0] += 0.5  # what agent 0 sees of the others and the landmarks, its own obs kept
